@@ -42,10 +42,25 @@ def fits_p2p(message_dim: int, dtype: str = "fp16", header_bytes: int = 1) -> bo
     return message_bytes(message_dim, dtype) + header_bytes <= P2P_PAYLOAD_BYTES
 
 
-def in_range(p, rc: float, active=None) -> np.ndarray:
-    """`(..., N, N)` bool: j within rc of i (i != j), both active (observe.neighbours' rule)."""
+def in_range(p, rc: float, active=None, backend: str = "auto") -> np.ndarray:
+    """`(..., N, N)` bool: j within rc of i (i != j), both active (observe.neighbours' rule).
+    backend: "numpy" (the reference) or "numba"/"auto" (the same booleans, without the N x N
+    temporaries: most of a small swarm's tick is numpy call overhead)."""
     p = np.asarray(p, dtype=np.float64)
     n = p.shape[-2]
+    if _use_numba(backend):
+        from crazyflock._comm_kernels import in_range_kernel
+        from crazyflock.world._kernels import kernel_array
+
+        lead = p.shape[:-2]
+        b = int(np.prod(lead, dtype=np.int64))
+        pk = kernel_array(p.reshape(b, n, 2))
+        act = (kernel_array(np.broadcast_to(np.asarray(active, bool), lead + (n,)).reshape(b, n),
+                            dtype=np.bool_)
+               if active is not None else np.ones((1, 1), np.bool_))
+        out = np.empty((b, n, n), np.bool_)
+        in_range_kernel(pk, float(rc) * float(rc), act, active is not None, out)
+        return out.reshape(lead + (n, n))
     d2 = ((p[..., :, None, :] - p[..., None, :, :]) ** 2).sum(-1)
     adj = (d2 <= rc * rc) & ~np.eye(n, dtype=bool)
     if active is not None:
@@ -54,15 +69,35 @@ def in_range(p, rc: float, active=None) -> np.ndarray:
     return adj
 
 
-def pad_inbox(heard: np.ndarray, values: np.ndarray):
+def _use_numba(backend: str) -> bool:
+    if backend not in ("auto", "numpy", "numba"):
+        raise ValueError(f"backend: 'auto', 'numpy' or 'numba', not {backend!r}")
+    return backend != "numpy"
+
+
+def pad_inbox(heard: np.ndarray, values: np.ndarray, dtype=np.float32, backend: str = "auto"):
     """Pack what each robot heard into a padded inbox.
 
     heard `(B, N, N)` bool; values `(B, N, N, S)` (values[b, i, j]: what i got from j) or
-    `(B, N, S)` (the same message from j for every receiver). Returns inbox `(B, N, K, S)`,
-    mask `(B, N, K)` float32 and sources `(B, N, K)` int (-1 for padding), K = max in-degree
-    (at least 1, so shapes never collapse). Heard senders come first, in index order.
+    `(B, N, S)` (the same message from j for every receiver). Returns inbox `(B, N, K, S)` of
+    `dtype`, mask `(B, N, K)` of `dtype` and sources `(B, N, K)` int (-1 for padding), K = max
+    in-degree (at least 1, so shapes never collapse). Heard senders come first, in index order.
+    backend "numpy" is the reference; "numba"/"auto" give the same arrays.
     """
     b, n = heard.shape[0], heard.shape[1]
+    if _use_numba(backend):
+        from crazyflock._comm_kernels import max_degree_kernel, pad_inbox_kernel
+        from crazyflock.world._kernels import kernel_array
+
+        h = kernel_array(heard, dtype=np.bool_)
+        k = max(int(max_degree_kernel(h)), 1)
+        per_receiver = values.ndim == 4
+        vals = kernel_array(values if per_receiver else values[:, None], dtype=dtype)
+        inbox = np.empty((b, n, k, vals.shape[-1]), dtype)
+        mask = np.empty((b, n, k), dtype)
+        src = np.empty((b, n, k), np.int64)
+        pad_inbox_kernel(h, vals, per_receiver, inbox, mask, src)
+        return inbox, mask, src
     k = max(int(heard.sum(-1).max(initial=0)), 1)
     order = np.argsort(~heard, axis=-1, kind="stable")[..., :k]            # heard j first
     mask = np.take_along_axis(heard, order, axis=-1)
@@ -71,8 +106,8 @@ def pad_inbox(heard: np.ndarray, values: np.ndarray):
         inbox = values[bi, order]                                         # (B, N, K, S)
     else:
         inbox = values[bi, np.arange(n)[None, :, None], order]
-    inbox = np.where(mask[..., None], inbox, 0.0).astype(np.float32)
-    return inbox, mask.astype(np.float32), np.where(mask, order, -1)
+    inbox = np.where(mask[..., None], inbox, 0.0).astype(dtype)
+    return inbox, mask.astype(dtype), np.where(mask, order, -1)
 
 
 class Radio:
@@ -83,7 +118,8 @@ class Radio:
     """
 
     def __init__(self, n: int, message_dim: int, rc: float = 1.0, batch_shape=(),
-                 loss: float = 0.0, latency: int = 0, max_age: int = 5, seed: int = 0):
+                 loss: float = 0.0, latency: int = 0, max_age: int = 5, seed: int = 0,
+                 dtype=np.float32):
         if not 0.0 <= float(loss) <= 1.0:
             raise UserError(f"loss: expected a probability in [0, 1], got {loss}")
         if int(latency) < 0:
@@ -94,6 +130,7 @@ class Radio:
         self.batch_shape = tuple(batch_shape)
         self.loss, self.latency, self.max_age = float(loss), int(latency), int(max_age)
         self.seed = seed
+        self.dtype = np.dtype(dtype)   # of the messages: float32 as on board, float64 for parity
         self.reset(seed)
 
     @property
@@ -105,7 +142,7 @@ class Radio:
         self.rng = np.random.default_rng(self.seed if seed is None else seed)
         b, n, s = self._b, self.n, self.s
         self._sent: list[np.ndarray | None] = [None] * (self.latency + 1)   # oldest first
-        self._cache = np.zeros((b, n, n, s), np.float32) if self.loss > 0 else None
+        self._cache = np.zeros((b, n, n, s), self.dtype) if self.loss > 0 else None
         self._age = np.full((b, n, n), np.iinfo(np.int32).max // 2, np.int64)
         self.heard = np.zeros(self.batch_shape + (n, n), dtype=bool)
         self.fresh = np.zeros_like(self.heard)
@@ -114,7 +151,7 @@ class Radio:
     def receive(self, p, active=None):
         """Deliver tick t's messages. p `(*batch_shape, N, 2)` in the frame Rc applies to.
 
-        Returns inbox `(*batch_shape, N, K, S)` float32 and mask `(*batch_shape, N, K)` float32;
+        Returns inbox `(*batch_shape, N, K, S)` and mask `(*batch_shape, N, K)` of `dtype`;
         also sets `heard`, `fresh` (received this tick, not a fallback) and `sources`.
         """
         b, n, s = self._b, self.n, self.s
@@ -124,18 +161,18 @@ class Radio:
         msg = self._sent[0]                      # broadcast at t - 1 - latency
         if msg is None:                          # nothing sent yet
             heard = np.zeros((b, n, n), bool)
-            inbox, mask, src = pad_inbox(heard, np.zeros((b, n, s), np.float32))
+            inbox, mask, src = pad_inbox(heard, np.zeros((b, n, s), self.dtype), self.dtype)
             fresh = heard
         elif self._cache is None:                # loss-free: every in-range message arrives
             heard = fresh = link
-            inbox, mask, src = pad_inbox(heard, msg)
+            inbox, mask, src = pad_inbox(heard, msg, self.dtype)
         else:
             fresh = link & (self.rng.random((b, n, n)) >= self.loss)
             self._age += 1
             self._cache = np.where(fresh[..., None], msg[:, None, :, :], self._cache)
             self._age = np.where(fresh, 0, self._age)
             heard = link & (self._age <= self.max_age)
-            inbox, mask, src = pad_inbox(heard, self._cache)
+            inbox, mask, src = pad_inbox(heard, self._cache, self.dtype)
         self.t += 1
         shape = self.batch_shape
         self.heard = heard.reshape(shape + (n, n))
@@ -146,7 +183,7 @@ class Radio:
 
     def send(self, messages) -> None:
         """Broadcast this tick's messages `(*batch_shape, N, S)`; heard from the next tick on."""
-        m = np.asarray(messages, dtype=np.float32).reshape(self._b, self.n, self.s)
+        m = np.asarray(messages, dtype=self.dtype).reshape(self._b, self.n, self.s)
         self._sent = self._sent[1:] + [m.copy()]
 
     def bytes_per_message(self, dtype: str = "fp16") -> int:

@@ -131,12 +131,18 @@ def _run_expert(scenario, controller, trials, seed, record, progress) -> TrialRe
                        scenario.leader_trajectory()[0] if record else None)
 
 
-def make_controller(spec: str, loss: float = 0.0, latency: int = 0) -> Controller:
+def make_controller(spec: str, loss: float = 0.0, latency: int = 0,
+                    precision: str | None = None) -> Controller:
     """"expert" | "saber" | a model folder (TorchController) | a .onnx file (OnnxController).
     `loss` (message-loss probability) and `latency` (extra ticks per message) apply to learned
-    policies only: expert and saber use no messages."""
+    policies only: expert and saber use no messages. `precision` ("float32" | "float64") is the
+    torch model's arithmetic; an .onnx file's is fixed at export (metadata.precision)."""
     spec = str(spec)
     comm = {k: v for k, v in (("loss", loss), ("latency", latency)) if v}
+    if precision is not None and (spec in ("expert", "saber") or spec.endswith(".onnx")):
+        raise UserError(f"--precision applies to model folders only, not to '{spec}'"
+                        + (" (an .onnx file's precision is set at export: crazyflock export "
+                           "--precision float64)" if spec.endswith(".onnx") else ""))
     if spec in ("expert", "saber"):
         if comm:
             flags = " and ".join(f"--{k}" for k in comm)
@@ -159,7 +165,7 @@ def make_controller(spec: str, loss: float = 0.0, latency: int = 0) -> Controlle
             from crazyflock.learn.controller import TorchController
         except ImportError as exc:
             raise UserError(f"{spec}: model folders need the train extra ({exc})") from None
-        return TorchController(str(path), **comm)
+        return TorchController(str(path), precision=precision or "float32", **comm)
     if path.suffix or "/" in spec or path.exists():
         raise UserError(f"controller: {spec}: no such model folder or .onnx file")
     raise UserError(f"controller: unknown '{spec}' (expected expert, saber, a model folder "

@@ -40,10 +40,15 @@ def observe(p, v, p_r, v_r, obstacles, rc: float = 1.0, adj=None, backend: str =
 
     `adj` `(..., N, N)` may replace the range test (e.g. a comm model's who-heard-whom; its
     diagonal is ignored).
-    backend: "numpy" (the reference), "numba" (batches `(B, N, 2)` only) or "auto" (numba for
-    batches, numpy otherwise)."""
+    backend: "numpy" (the reference), "numba" (one swarm `(N, 2)` or a batch `(B, N, 2)`) or
+    "auto" (numba for those, numpy otherwise). numba matters on board too: for a 6-drone swarm
+    numpy's N x N temporaries cost more than the arithmetic (tools/bench_policy.py)."""
     p = np.asarray(p, dtype=np.float64)
-    if backend == "numba" or (backend == "auto" and p.ndim == 3):
+    if backend == "numba" or (backend == "auto" and p.ndim in (2, 3)):
+        if p.ndim == 2:
+            a = None if adj is None else np.asarray(adj)[None]
+            return _observe_numba(p[None], np.asarray(v)[None], np.asarray(p_r)[None],
+                                  np.asarray(v_r)[None], obstacles, rc, a)[0]
         return _observe_numba(p, v, p_r, v_r, obstacles, rc, adj)
     if backend not in ("numpy", "auto"):
         raise ValueError(f"backend: 'auto', 'numpy' or 'numba', not {backend!r}")
@@ -72,7 +77,7 @@ def _observe_numba(p, v, p_r, v_r, obstacles, rc, adj):
     from crazyflock.world._kernels import observe_kernel
 
     if p.ndim != 3:
-        raise ValueError(f"backend 'numba' takes (B, N, 2) arrays, got shape {p.shape}")
+        raise ValueError(f"backend 'numba' takes (N, 2) or (B, N, 2) arrays, got shape {p.shape}")
     B, N, _ = p.shape
     p = kernel_array(p)
     v = kernel_array(v, p.shape)

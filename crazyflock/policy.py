@@ -35,6 +35,8 @@ INPUTS = ("obs", "memory", "inbox", "inbox_mask")
 OUTPUTS = ("u", "message", "memory_out")
 REQUIRED = ("format", "kind", "L", "dt", "rc", "observation_spec", "message_dim", "memory_dim",
             "inputs", "outputs")
+# metadata "precision" (absent: float32) -> the graph's tensor type and the runner's numpy dtype
+PRECISIONS = {"float32": ("tensor(float)", np.float32), "float64": ("tensor(double)", np.float64)}
 _REL_TOL = 1e-6
 
 
@@ -83,6 +85,10 @@ def parse_metadata(raw: dict, path) -> dict:
                             f"got {raw[key]!r}") from None
     for key in ("inputs", "outputs"):
         meta[key] = tuple(s for s in raw[key].split(",") if s)
+    meta["precision"] = raw.get("precision", "float32")
+    if meta["precision"] not in PRECISIONS:
+        raise UserError(f"{path}:metadata.precision: expected one of {', '.join(PRECISIONS)}, "
+                        f"got {meta['precision']!r}")
     if "source" in raw:
         try:
             meta["source"] = json.loads(raw["source"])
@@ -106,9 +112,11 @@ def _check_signature(session, meta: dict, path) -> None:
         if tuple(meta[what]) != declared:
             raise UserError(f"{path}:metadata.{what}: {list(meta[what])} does not match the "
                             f"graph's {list(declared)}")
+        tensor_type = PRECISIONS[meta["precision"]][0]
         for a in args:
-            if a.type != "tensor(float)":
-                raise UserError(f"{path}: {what[:-1]} {a.name!r} is {a.type}, expected float32")
+            if a.type != tensor_type:
+                raise UserError(f"{path}: {what[:-1]} {a.name!r} is {a.type}, expected "
+                                f"{tensor_type} (metadata.precision = {meta['precision']})")
             shape, exp = list(a.shape), want[a.name]
             ok = len(shape) == len(exp) and all(
                 (isinstance(d, int) and d == e) if isinstance(e, int)
@@ -152,9 +160,9 @@ def load_session(path, *, dt=None, rc=None, threads: int = 1):
 def _smoke_test(session, meta: dict, path) -> None:
     """One run on a neutral input (3 drones, 2 slots): shapes as declared, outputs finite."""
     d, k, s, m = 3, 2, meta["message_dim"], meta["memory_dim"]
-    feeds = {"obs": np.zeros((d, OBS_DIM), np.float32), "memory": np.zeros((d, m), np.float32),
-             "inbox": np.zeros((d, k, s), np.float32),
-             "inbox_mask": np.array([[1, 0], [1, 1], [0, 0]], np.float32)}
+    f = PRECISIONS[meta["precision"]][1]
+    feeds = {"obs": np.zeros((d, OBS_DIM), f), "memory": np.zeros((d, m), f),
+             "inbox": np.zeros((d, k, s), f), "inbox_mask": np.array([[1, 0], [1, 1], [0, 0]], f)}
     try:
         outs = session.run(list(OUTPUTS), feeds)
     except Exception as exc:
@@ -188,12 +196,24 @@ class PolicyRunner:
         self.rc, self.n = float(rc), int(n_drones)
         self.loss, self.latency, self.seed, self.max_age = float(loss), int(latency), seed, max_age
         self.message_dtype = message_dtype
+        self.dtype = PRECISIONS[metadata.get("precision", "float32")][1]   # the graph's floats
         self.message_dim, self.memory_dim = metadata["message_dim"], metadata["memory_dim"]
         self.message_bytes = {"fp32": message_bytes(self.message_dim, "fp32"),
                               "fp16": message_bytes(self.message_dim, "fp16")}
         self.fits_p2p = {k: fits_p2p(self.message_dim, k) for k in ("fp32", "fp16")}
         Radio(1, 1, loss=self.loss, latency=self.latency, max_age=max_age)  # validate early
-        self._batch = None
+        self.reset()
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        """One throw-away tick, then reset: compiles (or loads from numba's on-disk cache) the
+        radio and observation kernels and runs the graph once at this N, so that a flight's
+        first tick is not a stall of up to seconds with the drones in the air."""
+        p = np.zeros((self.n, 2))
+        p[:, 0] = 0.5 * np.arange(self.n)                      # a line: everyone has neighbours
+        some = np.arange(self.n) > 0
+        for active in (None, some):
+            self.step(p, np.zeros_like(p), np.zeros(2), np.zeros(2), np.zeros((0, 3)), active)
         self.reset()
 
     @classmethod
@@ -217,8 +237,8 @@ class PolicyRunner:
         rows = int(np.prod(batch_shape, dtype=np.int64)) * self.n if batch_shape else self.n
         self.radio = Radio(self.n, self.message_dim, rc=self.rc, batch_shape=batch_shape,
                            loss=self.loss, latency=self.latency, max_age=self.max_age,
-                           seed=self.seed)
-        self.memory = np.zeros((rows, self.memory_dim), np.float32)
+                           seed=self.seed, dtype=self.dtype)
+        self.memory = np.zeros((rows, self.memory_dim), self.dtype)
         self._sent_by = [None] * (self.latency + 1)   # who was active when each message in flight was sent
 
     def step(self, p, v, p_r, v_r, obstacles, active=None) -> np.ndarray:
@@ -261,12 +281,12 @@ class PolicyRunner:
         rows = self.memory.shape[0]
         k = inbox.shape[-2]
         # 3. every drone in one call; rows never mix
-        u, message, memory = self._infer(x.reshape(rows, OBS_DIM).astype(np.float32),
+        u, message, memory = self._infer(x.reshape(rows, OBS_DIM).astype(self.dtype),
                                          self.memory, inbox.reshape(rows, k, self.message_dim),
                                          mask.reshape(rows, k))
         # 4. broadcast; heard from next tick on
         if self.message_dtype == "fp16":
-            message = message.astype(np.float16).astype(np.float32)
+            message = message.astype(np.float16).astype(self.dtype)
         self.radio.send(message.reshape(batch_shape + (self.n, self.message_dim)))
         self.memory = memory
         u = u.astype(np.float64).reshape(batch_shape + (self.n, 2))
@@ -285,7 +305,8 @@ class PolicyRunner:
 
     def describe(self) -> str:
         m = self.metadata
-        return (f"{self.path.name}: {m['kind']} L={m['L']} dt={m['dt']:g} s Rc={m['rc']:g} m, "
+        return (f"{self.path.name}: {m['kind']} L={m['L']} {m.get('precision', 'float32')} "
+                f"dt={m['dt']:g} s Rc={m['rc']:g} m, "
                 f"message {self.message_dim} numbers = {self.message_bytes['fp32']} B fp32 / "
                 f"{self.message_bytes['fp16']} B fp16 (fits a 60-byte P2P packet: "
                 f"fp32 {'yes' if self.fits_p2p['fp32'] else 'no'}, "

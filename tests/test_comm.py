@@ -106,3 +106,28 @@ def test_pad_inbox_per_link_values():
     vals = np.arange(8, dtype=float).reshape(1, 2, 2, 2)
     inbox, mask, src = pad_inbox(heard, vals)
     assert inbox[0, 0, 0].tolist() == [2.0, 3.0] and inbox[0, 1, 0].tolist() == [4.0, 5.0]
+
+
+@pytest.mark.parametrize("per_receiver", [False, True])
+def test_numba_packing_equals_numpy(per_receiver):
+    """The compiled range test and inbox packing give numpy's arrays exactly."""
+    rng = np.random.default_rng(3)
+    p = rng.uniform(0, 2.0, (3, 9, 2))
+    p[0, 1] = p[0, 0] + [1.0, 0.0]                          # exactly at Rc: in range
+    active = rng.uniform(size=(3, 9)) < 0.8
+    assert in_range(p, 1.0, backend="numpy")[0, 0, 1]
+    for act in (None, active):
+        ref = in_range(p, 1.0, act, backend="numpy")
+        assert ref.any() and not ref.all()
+        assert np.array_equal(in_range(p, 1.0, act, backend="numba"), ref)
+    assert np.array_equal(in_range(p[1], 1.0, backend="numba"), in_range(p[1], 1.0, backend="numpy"))
+    heard = in_range(p, 1.0, active)
+    shape = (3, 9, 9, 4) if per_receiver else (3, 9, 4)
+    values = rng.normal(size=shape)
+    for dtype in (np.float32, np.float64):
+        a = pad_inbox(heard, values, dtype, backend="numpy")
+        b = pad_inbox(heard, values, dtype, backend="numba")
+        for x, y in zip(a, b):
+            assert x.dtype == y.dtype and np.array_equal(x, y)
+    empty = pad_inbox(np.zeros((1, 3, 3), bool), np.ones((1, 3, 2)), backend="numba")
+    assert empty[0].shape == (1, 3, 1, 2) and not empty[1].any() and (empty[2] == -1).all()

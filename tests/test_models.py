@@ -26,10 +26,10 @@ def _model(kind, L, seed=0, aggr="mean"):
     return m.eval()
 
 
-def _unroll(model, X, P, rc=1.0):
+def _unroll(model, X, P, rc=1.0, deploy=False):
     """Run DroneStep through the comm emulator: X (T,N,18), P (T,N,2) -> u (T,N,2)."""
     T, N, _ = X.shape
-    step = model.drone_step()
+    step = model.drone_step(deploy)
     radio = Radio(N, step.message_dim, rc=rc)
     mem = torch.zeros(N, step.memory_dim)
     out = []
@@ -83,6 +83,26 @@ def test_window_equals_unrolled_drone_step_through_comm(kind, L, aggr):
             u_win = m.forward_window(torch.as_tensor(X[None, lo:t + 1]),
                                      torch.as_tensor(adj[None, lo:t + 1]))[0].numpy()
             np.testing.assert_allclose(u_win, u_step[t], atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("kind,L,aggr", CASES)
+def test_deploy_form_equals_training_form(kind, L, aggr):
+    """The form `crazyflock export` writes (EncoderLayer._deploy) computes the same u, messages
+    and memory as the training form, from reset (masked memory slots) on."""
+    m = _model(kind, L, aggr=aggr)
+    rng = np.random.default_rng(2)
+    T, N = 6, 9
+    P = np.cumsum(rng.normal(scale=0.15, size=(T, N, 2)), 0) + rng.uniform(0, 2, (1, N, 2))
+    X = rng.normal(size=(T, N, 18)).astype(np.float32)
+    u_train, u_deploy = _unroll(m, X, P), _unroll(m, X, P, deploy=True)
+    assert np.abs(u_train).max() > 0.1
+    np.testing.assert_allclose(u_deploy, u_train, atol=1e-5, rtol=0)
+    a, b = m.drone_step(), m.drone_step(deploy=True)
+    args = (torch.randn(5, 18), torch.rand(5, a.memory_dim).round(), torch.randn(5, 3, a.message_dim),
+            torch.ones(5, 3))
+    with torch.no_grad():
+        for x, y in zip(a(*args), b(*args)):
+            torch.testing.assert_close(y, x, atol=1e-5, rtol=0)
 
 
 @pytest.mark.parametrize("kind,L,aggr", CASES)

@@ -71,3 +71,6 @@ def test_numba_backend_equals_numpy(with_adj):
     fast = observe(p, v, p_r, v_r, obs, 1.0, adj=adj, backend="numba")
     assert ref[..., 6:12].any() and ref[..., :6].any()
     np.testing.assert_allclose(fast, ref, rtol=1e-10, atol=1e-10)
+    one = observe(p[2], v[2], p_r[2], v_r, obs, 1.0, adj=None if adj is None else adj[2],
+                  backend="numba")                   # one swarm (N, 2), as on the ground station
+    np.testing.assert_allclose(one, ref[2], rtol=1e-10, atol=1e-10)

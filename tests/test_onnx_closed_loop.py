@@ -6,6 +6,12 @@ each path its own states back, and the flock is chaotic: a 1e-10 m difference af
 roughly tenfold every 50-100 ticks. The same happens between two ONNX runs that differ only in
 batching (one call for all drones vs one call per drone), so this is float32 arithmetic, not a
 deployment difference. `pytest -s` prints the growth table.
+
+With the same weights in float64 on both sides (`crazyflock export --precision float64`,
+`crazyflock sim --precision float64`), the first tick differs by ~1e-16 m instead of ~1e-10 m:
+the deployed path (radio emulator, observe, one ONNX call per tick) computes the torch model's
+policy to float64 rounding, and the two fly the same episodes for far longer (the same
+exponential growth, from a smaller start: ~1e-6 m after 600 ticks, centimetres after 1200).
 """
 
 from __future__ import annotations
@@ -70,3 +76,31 @@ def test_closed_loop_divergence_is_float_chaos():
         assert g[100] < 1e-3                     # still the same flight after 1 s
     # both pairs part at a similar pace: batching alone is enough to do it
     assert gap[("onnx", "onnx-per-drone")][max(TICKS)] > 100 * gap[("onnx", "onnx-per-drone")][10]
+
+
+@pytest.mark.slow
+def test_float64_paths_fly_the_same_episodes(tmp_path):
+    """Same seed, full-length episodes: torch float64 vs the float64 ONNX export."""
+    _need_shipped()
+    from crazyflock.learn.controller import TorchController
+    from crazyflock.learn.export import export_folder
+
+    f64 = tmp_path / "stgnn_l3_f64.onnx"
+    report = export_folder(FOLDER, f64, precision="float64")
+    assert report["precision"] == "float64"
+    onnx64 = OnnxController(f64)
+    assert onnx64.metadata["precision"] == "float64"
+    ticks = [t for t in TICKS if t <= 600]
+    s = training_scenario(20, steps=max(ticks))
+    a = run_trials(s, TorchController(FOLDER, precision="float64"), 2, seed=0, record=True,
+                   progress=False)
+    b = run_trials(s, onnx64, 2, seed=0, record=True, progress=False)
+    gap = np.abs(a.traj - b.traj).max(axis=(1, 2, 3))
+    print("\nfloat64: max |p_torch - p_onnx| (m) after t ticks: " + ", ".join(
+        f"{t}: {gap[t]:.1e}" for t in ticks))
+    assert gap[1] < 1e-14                        # one tick: float64 rounding only
+    assert gap[300] < 1e-6                       # float32 paths are ~1e-3 m apart by then
+    assert gap[600] < 1e-4
+    sa, sb = a.summary(), b.summary()
+    assert sa["completion_rate"] == sb["completion_rate"]
+    assert abs(sa["mae"]["mean"] - sb["mae"]["mean"]) < 1e-5

@@ -24,19 +24,20 @@ S, M = 4, 3
 
 
 def tiny_policy(path, *, names=("obs", "memory", "inbox", "inbox_mask"), obs_dim=18,
-                drones="D", meta=None, drop=(), seed=0, u_gain=1.0, u_width=2, u_bias=0.0):
+                drones="D", meta=None, drop=(), seed=0, u_gain=1.0, u_width=2, u_bias=0.0,
+                dtype=np.float32):
     """Write a DroneStep-shaped ONNX graph with crazyflock metadata to `path`."""
     rng = np.random.default_rng(seed)
     n_obs, n_mem, n_inbox, n_mask = names
-    w1 = rng.normal(0, 0.3, (obs_dim + S, S)).astype(np.float32)
-    w2 = (u_gain * rng.normal(0, 0.3, (obs_dim + S + M, u_width))).astype(np.float32)
-    w3 = rng.normal(0, 0.3, (obs_dim + S + M, M)).astype(np.float32)
+    w1 = rng.normal(0, 0.3, (obs_dim + S, S)).astype(dtype)
+    w2 = (u_gain * rng.normal(0, 0.3, (obs_dim + S + M, u_width))).astype(dtype)
+    w3 = rng.normal(0, 0.3, (obs_dim + S + M, M)).astype(dtype)
     inits = [numpy_helper.from_array(w1, "W1"), numpy_helper.from_array(w2, "W2"),
              numpy_helper.from_array(w3, "W3"),
              numpy_helper.from_array(np.array([1], np.int64), "ax1"),
              numpy_helper.from_array(np.array([2], np.int64), "ax2"),
-             numpy_helper.from_array(np.array(1.0, np.float32), "one"),
-             numpy_helper.from_array(np.array(u_bias, np.float32), "u_bias")]
+             numpy_helper.from_array(np.array(1.0, dtype), "one"),
+             numpy_helper.from_array(np.array(u_bias, dtype), "u_bias")]
     nodes = [
         helper.make_node("Unsqueeze", [n_mask, "ax2"], ["m3"]),
         helper.make_node("Mul", [n_inbox, "m3"], ["masked"]),
@@ -53,7 +54,7 @@ def tiny_policy(path, *, names=("obs", "memory", "inbox", "inbox_mask"), obs_dim
         helper.make_node("MatMul", ["h", "W3"], ["pre_mem"]),
         helper.make_node("Tanh", ["pre_mem"], ["memory_out"]),
     ]
-    f = TensorProto.FLOAT
+    f = TensorProto.DOUBLE if dtype == np.float64 else TensorProto.FLOAT
     inputs = [helper.make_tensor_value_info(n_obs, f, [drones, obs_dim]),
               helper.make_tensor_value_info(n_mem, f, [drones, M]),
               helper.make_tensor_value_info(n_inbox, f, [drones, "K", S]),
@@ -387,3 +388,31 @@ def test_non_finite_state_needs_the_drone_marked_inactive(tiny):
     assert np.isfinite(u).all() and np.all(u[2] == 0)
     with pytest.raises(ValueError, match="active"):
         r.step(p, v, *LEADER, NO_OBS, active=np.ones(3, bool))
+
+
+# ---- precision ---------------------------------------------------------------------------
+
+def test_float64_policy_runs_in_float64_and_matches_float32(tmp_path):
+    """A float64 export (metadata.precision) runs with float64 observations, memory and
+    messages; the same weights in float32 give the same u to float32 rounding."""
+    f64 = tiny_policy(tmp_path / "f64.onnx", dtype=np.float64, meta={"precision": "float64"})
+    f32 = tiny_policy(tmp_path / "f32.onnx")
+    ps, vs = drift(8, 6)
+    r64 = PolicyRunner.load(f64, dt=0.01, rc=1.0, n_drones=8)
+    u64, h64 = roll(r64, ps, vs)
+    u32, h32 = roll(PolicyRunner.load(f32, dt=0.01, rc=1.0, n_drones=8), ps, vs)
+    assert r64.dtype == np.float64 and r64.memory.dtype == np.float64
+    assert r64.radio._sent[-1].dtype == np.float64 and "float64" in r64.describe()
+    assert np.array_equal(h64, h32) and h64[1:].any()
+    assert 0 < np.abs(u64 - u32).max() < 1e-5
+
+
+def test_precision_must_match_the_graph(tmp_path):
+    doubles = tiny_policy(tmp_path / "d.onnx", dtype=np.float64)          # no precision key
+    with pytest.raises(UserError, match=r"input 'obs' is tensor\(double\), expected "
+                                        r"tensor\(float\) \(metadata.precision = float32\)"):
+        PolicyRunner.load(doubles, dt=0.01, rc=1.0, n_drones=3)
+    half = tiny_policy(tmp_path / "h.onnx", meta={"precision": "float16"})
+    with pytest.raises(UserError, match=r"h.onnx:metadata.precision: expected one of float32, "
+                                        r"float64, got 'float16'"):
+        PolicyRunner.load(half, dt=0.01, rc=1.0, n_drones=3)

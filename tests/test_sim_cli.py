@@ -44,6 +44,9 @@ def test_cli_saber_small(tmp_path):
     (["--controller", "expert", "--loss", "0.2"], "--loss"),
     (["--controller", "saber", "--latency", "2"], "--latency"), (["--latency", "-1"], "--latency"),
     (["--json", "/no/such/dir/x.json"], "does not exist"), (["--plot", "x.gif"], "--plot"),
+    (["--controller", "expert", "--precision", "float64"], "--precision applies to model folders"),
+    (["--controller", "models/stgnn_l3.onnx", "--precision", "float64"], "set at export"),
+    (["--precision", "float16"], "invalid choice: 'float16'"),
 ])
 def test_cli_bad_arguments_one_line_exit_2(argv, msg):
     r = subprocess.run([sys.executable, "-m", "crazyflock.cli", "sim", "--no-progress", *argv],

@@ -22,6 +22,9 @@ def add_arguments(parser):
     parser.add_argument("--all", metavar="DIR",
                         help="export every model folder in DIR (e.g. models) to DIR/<name>.onnx")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--precision", choices=("float32", "float64"), default="float32",
+                        help="the graph's floats (default float32, as on board; float64 to check "
+                             "the deployed path against torch in closed loop)")
     parser.add_argument("--tolerance", type=float, default=1e-4,
                         help="largest |u_onnx - u_torch| accepted by the export checks (default 1e-4)")
 
@@ -60,7 +63,8 @@ def run(args) -> int:
     failed = []
     for folder, out in jobs:
         try:
-            report = export_folder(folder, out, tolerance=args.tolerance)
+            report = export_folder(folder, out, tolerance=args.tolerance,
+                                   precision=args.precision)
         except UserError as exc:
             if len(jobs) == 1:
                 raise
@@ -72,7 +76,8 @@ def run(args) -> int:
         else:
             s = report["message_dim"]
             fits = [k for k in ("fp32", "fp16") if fits_p2p(s, k)]
-            print(f"{folder} -> {out}: {report['kind']} L={report['L']}, {report['bytes']} bytes, "
+            print(f"{folder} -> {out}: {report['kind']} L={report['L']} {report['precision']}, "
+                  f"{report['bytes']} bytes, "
                   f"message {s} floats = {message_bytes(s, 'fp32')} B fp32 / "
                   f"{message_bytes(s, 'fp16')} B fp16 (one 60-byte P2P "
                   f"packet: {', '.join(fits) if fits else 'neither'}), memory {report['memory_dim']}, "

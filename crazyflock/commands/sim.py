@@ -1,6 +1,6 @@
 """`crazyflock sim`: closed-loop trials in the 2-D world, the paper's metrics as a table and JSON.
 
-    crazyflock sim --controller expert --n 20 --trials 20 --seed 0 [--steps S]
+    crazyflock sim --controller expert --n 20 --trials 20 --seed 0 [--steps S] [--precision P]
                    [--json out.json] [--plot traj.png] [--loss P] [--latency T]
 """
 
@@ -26,6 +26,9 @@ def add_arguments(parser):
                         help="message-loss probability for learned policies (default 0)")
     parser.add_argument("--latency", type=int, default=0,
                         help="extra message latency in ticks for learned policies (default 0)")
+    parser.add_argument("--precision", choices=("float32", "float64"), default=None,
+                        help="arithmetic of a model folder's torch policy (default float32; "
+                             "float64 to compare with a float64 ONNX export in closed loop)")
     parser.add_argument("--json", type=Path, default=None, help="write the metrics to this JSON file")
     parser.add_argument("--plot", type=Path, default=None,
                         help="draw one episode's trajectories (like the paper's Fig. 2) to this image")
@@ -117,7 +120,8 @@ def run(args) -> int:
     from crazyflock.world.scenario import training_scenario
 
     scenario = training_scenario(args.n, args.steps)
-    controller = make_controller(args.controller, loss=args.loss, latency=args.latency)
+    controller = make_controller(args.controller, loss=args.loss, latency=args.latency,
+                                 precision=args.precision)
     result = run_trials(scenario, controller, args.trials, args.seed,
                         record=args.plot is not None, progress=not args.no_progress)
     summary = result.summary()

@@ -23,9 +23,17 @@ class TorchController:
     tick: `u = ctrl(p, v, p_r, v_r, obstacles)` -> `(B, N, 2)` (or `(N, 2)` for one swarm)."""
 
     def __init__(self, path, loss: float = 0.0, latency: int = 0, max_age: int = 5,
-                 model=None, metadata=None):
+                 model=None, metadata=None, precision: str = "float32"):
+        """precision "float64" widens the weights and every tensor (and the radio's messages):
+        the reference a float64 ONNX export is compared with in closed loop (docs/policy.md)."""
+        if precision not in ("float32", "float64"):
+            raise UserError(f"precision: expected float32 or float64, got {precision!r}")
         if model is None:
             model, metadata = checkpoint.load(path)
+        self.dtype = np.float64 if precision == "float64" else np.float32
+        if precision == "float64":
+            model = model.double()
+        self.precision = precision
         self.model, self.metadata = model.eval(), dict(metadata or {})
         self.step = model.drone_step().eval()
         self.name = Path(path).name if path is not None else f"{model.kind}_l{model.L}"
@@ -48,8 +56,8 @@ class TorchController:
         self.n, self.batch, self.rc = scenario.n, int(batch), scenario.rc
         self.radio = Radio(self.n, self.step.message_dim, rc=self.rc, batch_shape=(self.batch,),
                            loss=self.loss, latency=self.latency, max_age=self.max_age,
-                           seed=seed)
-        self.memory = self.model.initial_memory(self.batch * self.n)
+                           seed=seed, dtype=self.dtype)
+        self.memory = self.model.initial_memory(self.batch * self.n, dtype=self.model.obs_mean.dtype)
 
     def __call__(self, p, v, p_r, v_r, obstacles) -> np.ndarray:
         if self.radio is None:
@@ -61,7 +69,7 @@ class TorchController:
         v = np.asarray(v, dtype=np.float64).reshape(shape + (2,))
         p_r = np.broadcast_to(np.asarray(p_r, dtype=np.float64), (self.batch, 2))
         v_r = np.broadcast_to(np.asarray(v_r, dtype=np.float64), (self.batch, 2))
-        X = observe(p, v, p_r, v_r, obstacles, self.rc).astype(np.float32)
+        X = observe(p, v, p_r, v_r, obstacles, self.rc).astype(self.dtype)
         inbox, mask = self.radio.receive(p)
         d = self.batch * self.n
         with torch.no_grad():

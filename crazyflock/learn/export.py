@@ -24,12 +24,12 @@ import numpy as np
 
 from crazyflock import __version__
 from crazyflock.errors import UserError
-from crazyflock.policy import FORMAT, INPUTS, OBS_SPEC, OUTPUTS, load_session
+from crazyflock.policy import FORMAT, INPUTS, OBS_SPEC, OUTPUTS, PRECISIONS, load_session
 
 OPSET = 18
 
 
-def _example_inputs(step, d: int, k: int, seed: int = 0):
+def _example_inputs(step, d: int, k: int, seed: int = 0, dtype=None):
     import torch
 
     g = torch.Generator().manual_seed(seed)
@@ -38,10 +38,11 @@ def _example_inputs(step, d: int, k: int, seed: int = 0):
     inbox = torch.randn(d, k, step.message_dim, generator=g)
     mask = (torch.rand(d, k, generator=g) < 0.7).to(torch.float32)
     mask[:, 0] = 1.0
-    return obs, memory, inbox, mask
+    dtype = dtype or torch.float32
+    return tuple(a.to(dtype) for a in (obs, memory, inbox, mask))
 
 
-def metadata_props(model, meta: dict, folder) -> dict[str, str]:
+def metadata_props(model, meta: dict, folder, precision: str = "float32") -> dict[str, str]:
     """The key/value strings written into the ONNX file."""
     obs_spec = meta.get("observation_spec", OBS_SPEC)
     return {
@@ -49,6 +50,7 @@ def metadata_props(model, meta: dict, folder) -> dict[str, str]:
         "kind": str(model.kind),
         "L": str(int(model.L)),
         "aggregation": model.aggr,
+        "precision": precision,
         "dt": repr(float(meta.get("dt", 0.01))),
         "rc": repr(float(meta.get("rc", 1.0))),
         "observation_spec": str(obs_spec),
@@ -64,18 +66,28 @@ def metadata_props(model, meta: dict, folder) -> dict[str, str]:
 
 
 def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
-                 verify: bool = True, tolerance: float = 1e-4) -> dict:
-    """Write `out` (.onnx) from a FlockNet; returns a report (sizes, parity errors)."""
+                 verify: bool = True, tolerance: float = 1e-4, precision: str = "float32") -> dict:
+    """Write `out` (.onnx) from a FlockNet; returns a report (sizes, parity errors).
+
+    precision "float32" is what a drone runs; "float64" (same weights, widened) is for checking
+    the deployed path against torch in closed loop, where float32 rounding is amplified by the
+    flock's dynamics (docs/policy.md)."""
+    import copy
+
     import onnx
     import torch
 
+    if precision not in PRECISIONS:
+        raise UserError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    dtype = torch.float64 if precision == "float64" else torch.float32
     out = Path(out)
-    step = model.drone_step().eval()
+    src = copy.deepcopy(model).double() if precision == "float64" else model
+    step = src.drone_step(deploy=True).eval()   # checked below against the training form
     d = torch.export.Dim("drones", min=1, max=4096)
     k = torch.export.Dim("neighbours", min=1, max=4096)
     dynamic_shapes = {"obs": {0: d}, "memory": {0: d}, "inbox": {0: d, 1: k},
                       "inbox_mask": {0: d, 1: k}}
-    example = _example_inputs(step, 3, 2)   # every dynamic dim >= 2 (no 0/1 specialisation)
+    example = _example_inputs(step, 3, 2, dtype=dtype)   # dynamic dims >= 2 (no 0/1 specialisation)
     logging.getLogger("torch.onnx").setLevel(logging.ERROR)   # "torchvision is not installed"
     with warnings.catch_warnings(), torch.no_grad():
         warnings.simplefilter("ignore")
@@ -85,7 +97,7 @@ def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
                                     optimize=True)
     proto = program.model_proto
     del proto.metadata_props[:]
-    for key, value in metadata_props(model, meta, folder).items():
+    for key, value in metadata_props(model, meta, folder, precision).items():
         entry = proto.metadata_props.add()
         entry.key, entry.value = key, value
     proto.producer_name = "crazyflock"
@@ -95,10 +107,12 @@ def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
     tmp = out.with_name(out.name + ".partial")      # checked before it replaces `out`
     onnx.save_model(proto, str(tmp))
     report = {"out": str(out), "bytes": tmp.stat().st_size, "kind": model.kind, "L": model.L,
+              "precision": precision,
               "message_dim": model.message_dim, "memory_dim": model.memory_dim}
     try:
         if verify:
-            report.update(verify_export(step, tmp, meta, tolerance=tolerance, shown=out))
+            report.update(verify_export(step, tmp, meta, tolerance=tolerance, shown=out,
+                                        dtype=dtype))
             report.update(trajectory_parity(model, tmp))
             if not report["max_abs_err_trajectory"] <= tolerance:
                 raise UserError(f"{out}: ONNX per-drone outputs differ from the torch batched "
@@ -112,14 +126,14 @@ def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
 
 
 def verify_export(step, path, meta, cases=((7, 3), (1, 1), (20, 5)), tolerance=1e-4,
-                  shown=None) -> dict:
+                  shown=None, dtype=None) -> dict:
     """Max |ONNX - torch| over random inputs of several (D, K): the export gate."""
     import torch
 
     session, _ = load_session(path, dt=meta.get("dt"), rc=meta.get("rc"))
     worst = 0.0
     for i, (d, k) in enumerate(cases):
-        args = _example_inputs(step, d, k, seed=100 + i)
+        args = _example_inputs(step, d, k, seed=100 + i, dtype=dtype)
         with torch.no_grad():
             ref = [t.numpy() for t in step(*args)]
         got = session.run(None, dict(zip(INPUTS, (a.numpy() for a in args))))

@@ -66,9 +66,16 @@ class EncoderLayer(nn.Module):
         self.out = nn.Linear(d, d)
         self.ff1, self.ff2 = nn.Linear(d, ff), nn.Linear(ff, d)
         self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
+        # 1/sqrt(dk) as a float64 tensor: the ONNX exporter stores a Python float as float32,
+        # which would cost a float64 export 8 digits (deploy form only)
+        self.register_buffer("scale", torch.tensor(1.0 / math.sqrt(self.dk), dtype=torch.float64),
+                             persistent=False)
 
-    def forward(self, x, key_bias=None, last: bool = False):
-        """last=True: only the last position's output (its query attends to all keys)."""
+    def forward(self, x, key_bias=None, last: bool = False, deploy: bool = False):
+        """last=True: only the last position's output (its query attends to all keys).
+        deploy=True: the export form (`_deploy`), same function."""
+        if deploy:
+            return self._deploy(x, key_bias, last)
         d, t, e = x.shape
         q, k, v = self.qkv(x).view(d, t, 3, self.h, self.dk).permute(2, 0, 3, 1, 4)  # (D,h,T,dk)
         if last:
@@ -80,6 +87,36 @@ class EncoderLayer(nn.Module):
         x = self.norm1(x + self.out(y))
         return self.norm2(x + self.ff2(torch.relu(self.ff1(x))))
 
+    def _deploy(self, x, key_bias, last: bool):
+        """The same function with fewer, larger ops (what `crazyflock export` writes; ORT runs it
+        faster, torch eager slower): 2-D GEMMs with fused bias, only the last query in the last
+        layer, and per-head dot products as a product summed over each head's dims instead of
+        head transposes and batched MatMuls.
+        tests/test_models.py checks it against `forward`."""
+        d, t, e = x.shape
+        h, dk = self.h, self.dk
+        w, bias, scale = self.qkv.weight, self.qkv.bias, self.scale.to(x.dtype)
+        flat = x.reshape(d * t, e)
+        k = nn.functional.linear(flat, w[e:2 * e], bias[e:2 * e]).reshape(d, t, e)
+        v = nn.functional.linear(flat, w[2 * e:], bias[2 * e:]).reshape(d, t, h, dk)
+        if last:                                   # one query: scores (D, Tk, heads)
+            x = x[:, -1]
+            q = nn.functional.linear(x, w[:e], bias[:e])
+            att = (q[:, None, :] * k).reshape(d, t, h, dk).sum(-1) * scale
+            if key_bias is not None:
+                att = att + key_bias[:, :, None]
+            y = (att.softmax(1)[..., None] * v).sum(1).reshape(d, e)
+        else:                                      # every query: scores (D, Tq, Tk, heads)
+            q = nn.functional.linear(flat, w[:e], bias[:e]).reshape(d, t, 1, e)
+            att = (q * k[:, None]).reshape(d, t, t, h, dk).sum(-1) * scale
+            if key_bias is not None:
+                att = att + key_bias[:, None, :, None]
+            y = (att.softmax(2)[..., None] * v[:, None]).sum(2).reshape(d * t, e)
+            x = flat
+        x = self.norm1(x + self.out(y))
+        x = self.norm2(x + self.ff2(torch.relu(self.ff1(x))))
+        return x if last else x.reshape(d, t, e)          # last: (D, E), the kept position
+
 
 class SeqFuse(nn.Module):
     """Transformer encoder over a short sequence; returns the last position's output."""
@@ -90,12 +127,12 @@ class SeqFuse(nn.Module):
         nn.init.normal_(self.pos, std=0.02)
         self.layers = nn.ModuleList(EncoderLayer(d, heads, ff) for _ in range(layers))
 
-    def forward(self, seq, valid=None):
+    def forward(self, seq, valid=None, deploy: bool = False):
         x = seq + self.pos
         bias = None if valid is None else (valid - 1.0) * 1e9
         for i, layer in enumerate(self.layers):
-            x = layer(x, bias, last=i == len(self.layers) - 1)
-        return x[:, -1]
+            x = layer(x, bias, last=i == len(self.layers) - 1, deploy=deploy)
+        return x if deploy else x[:, -1]
 
 
 AGGRS = ("mean", "sum")
@@ -152,7 +189,8 @@ class FlockNet(nn.Module):
         self.memory_dim = max(self.slots * (H + 1), 1)
 
     # ---- one tick for D drones (rows independent) ---------------------------------------
-    def _tick(self, obs, memory, agg, head: bool = True, depth: int | None = None):
+    def _tick(self, obs, memory, agg, head: bool = True, depth: int | None = None,
+              deploy: bool = False):
         """obs (D,18), memory (D,M), agg (D,S) = neighbour mean of last tick's messages.
         Returns (u or None, message, memory_out). `depth` < L computes only hop levels 1..depth
         (and zero message slices above it): u at tick T needs hop level l at tick T-k only for
@@ -171,7 +209,7 @@ class FlockNet(nn.Module):
                     msgs.append(self.proj[lvl + 1](h))
             msgs += [torch.zeros_like(msgs[0])] * (self.levels - len(msgs))
             if head:
-                feats.append(self.fuse_s(torch.stack(hs, 1)))
+                feats.append(self.fuse_s(torch.stack(hs, 1), deploy=deploy))
         if self.temporal:
             g = torch.relu(self.t_root(h0) + self.t_nbr(agg[:, :s]))
             if self.slots:
@@ -180,13 +218,13 @@ class FlockNet(nn.Module):
                 if head:
                     seq = torch.cat([past.flip(1), g.unsqueeze(1)], 1)     # oldest .. now
                     valid = torch.cat([flags.flip(1), torch.ones_like(flags[:, :1])], 1)
-                    feats.append(self.fuse_t(seq, valid))
+                    feats.append(self.fuse_t(seq, valid, deploy=deploy))
                 new_flags = torch.cat([torch.ones_like(flags[:, :1]), flags[:, :-1]], 1)
                 new_past = torch.cat([g.unsqueeze(1), past[:, :-1]], 1)     # newest first
                 memory_out = torch.cat([new_flags, new_past.reshape(-1, k * H)], 1)
             else:
                 if head:
-                    feats.append(self.fuse_t(g.unsqueeze(1)))
+                    feats.append(self.fuse_t(g.unsqueeze(1), deploy=deploy))
                 memory_out = memory * 0.0 + 1.0
         else:
             memory_out = memory * 0.0 + 1.0
@@ -194,8 +232,10 @@ class FlockNet(nn.Module):
         u = self.head(torch.cat(feats, 1)) * self.u_scale if head else None
         return u, message, memory_out
 
-    def drone_step(self) -> "DroneStep":
-        return DroneStep(self)
+    def drone_step(self, deploy: bool = False) -> "DroneStep":
+        """The per-drone form; deploy=True: the export form of the transformer layers (same
+        function, fewer ops for ONNX Runtime; see EncoderLayer._deploy)."""
+        return DroneStep(self, deploy)
 
     def initial_memory(self, d: int, dtype=torch.float32):
         return torch.zeros(d, self.memory_dim, dtype=dtype)
@@ -235,14 +275,14 @@ class FlockNet(nn.Module):
 class DroneStep(nn.Module):
     """The per-drone recurrent policy (exported to ONNX); rows are independent drones."""
 
-    def __init__(self, model: FlockNet):
+    def __init__(self, model: FlockNet, deploy: bool = False):
         super().__init__()
-        self.model = model
+        self.model, self.deploy = model, deploy
         self.message_dim, self.memory_dim = model.message_dim, model.memory_dim
 
     def forward(self, obs, memory, inbox, inbox_mask):
         agg = aggregate(inbox, inbox_mask, self.model.aggr)
-        u, message, memory_out = self.model._tick(obs, memory, agg, head=True)
+        u, message, memory_out = self.model._tick(obs, memory, agg, head=True, deploy=self.deploy)
         return u, message, memory_out
 
 

@@ -10,9 +10,11 @@ def kernel_array(x, shape=None, dtype=np.float64) -> np.ndarray:
     """x as a C-contiguous, writeable array (broadcast to `shape`): one numba signature for
     every call (a read-only view, e.g. from np.broadcast_to, would compile a second one)."""
     a = np.asarray(x, dtype=dtype)
-    if shape is not None:
+    if shape is not None and a.shape != tuple(shape):
         a = np.broadcast_to(a, shape)
-    return np.require(a, dtype, ("C", "W", "A"))
+    if a.flags.c_contiguous and a.flags.writeable and a.flags.aligned:
+        return a                                   # the common case, without np.require's cost
+    return np.array(a, dtype=dtype, order="C")
 
 
 @njit(fastmath=True, cache=True)
