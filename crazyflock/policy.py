@@ -54,10 +54,8 @@ def _open_session(path: Path, threads: int):
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.log_severity_level = 3  # no ORT warnings on the console
     try:
-        # SkipLayerNormFusion makes this graph ~25% slower on CPU (measured at D = 50, ORT 1.32)
         return ort.InferenceSession(str(path), sess_options=opts,
-                                    providers=["CPUExecutionProvider"],
-                                    disabled_optimizers=["SkipLayerNormFusion"])
+                                    providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own Fail / InvalidProtobuf / ... types
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         if "protobuf" in first.lower() or "parsing" in first.lower():

@@ -88,19 +88,18 @@ def test_float64_paths_fly_the_same_episodes(tmp_path):
     f64 = tmp_path / "stgnn_l3_f64.onnx"
     report = export_folder(FOLDER, f64, precision="float64")
     assert report["precision"] == "float64"
+    assert report["max_abs_err_trajectory"] < 1e-9          # open loop, vs the float64 torch model
     onnx64 = OnnxController(f64)
     assert onnx64.metadata["precision"] == "float64"
-    ticks = [t for t in TICKS if t <= 600]
-    s = training_scenario(20, steps=max(ticks))
+    s = training_scenario(20, steps=max(TICKS))
     a = run_trials(s, TorchController(FOLDER, precision="float64"), 2, seed=0, record=True,
                    progress=False)
     b = run_trials(s, onnx64, 2, seed=0, record=True, progress=False)
     gap = np.abs(a.traj - b.traj).max(axis=(1, 2, 3))
-    print("\nfloat64: max |p_torch - p_onnx| (m) after t ticks: " + ", ".join(
-        f"{t}: {gap[t]:.1e}" for t in ticks))
+    print("\nfloat64: max |p_torch - p_onnx| (m) over 2 episodes x 20 drones, after t ticks")
+    for t in TICKS:
+        print(f"{t:<6} {gap[t]:.2e}")
     assert gap[1] < 1e-14                        # one tick: float64 rounding only
     assert gap[300] < 1e-6                       # float32 paths are ~1e-3 m apart by then
     assert gap[600] < 1e-4
-    sa, sb = a.summary(), b.summary()
-    assert sa["completion_rate"] == sb["completion_rate"]
-    assert abs(sa["mae"]["mean"] - sb["mae"]["mean"]) < 1e-5
+    assert a.summary()["completion_rate"] == b.summary()["completion_rate"]

@@ -66,12 +66,14 @@ def metadata_props(model, meta: dict, folder, precision: str = "float32") -> dic
 
 
 def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
-                 verify: bool = True, tolerance: float = 1e-4, precision: str = "float32") -> dict:
+                 verify: bool = True, tolerance: float = 1e-4, precision: str = "float32",
+                 deploy: bool = True) -> dict:
     """Write `out` (.onnx) from a FlockNet; returns a report (sizes, parity errors).
 
     precision "float32" is what a drone runs; "float64" (same weights, widened) is for checking
     the deployed path against torch in closed loop, where float32 rounding is amplified by the
-    flock's dynamics (docs/policy.md)."""
+    flock's dynamics (docs/policy.md). deploy=False traces the training form of the transformer
+    layers instead (same function; tools/bench_policy.py times the two graphs side by side)."""
     import copy
 
     import onnx
@@ -82,7 +84,7 @@ def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
     dtype = torch.float64 if precision == "float64" else torch.float32
     out = Path(out)
     src = copy.deepcopy(model).double() if precision == "float64" else model
-    step = src.drone_step(deploy=True).eval()   # checked below against the training form
+    step = src.drone_step(deploy=deploy).eval()   # checked below against the training form
     d = torch.export.Dim("drones", min=1, max=4096)
     k = torch.export.Dim("neighbours", min=1, max=4096)
     dynamic_shapes = {"obs": {0: d}, "memory": {0: d}, "inbox": {0: d, 1: k},
@@ -113,7 +115,7 @@ def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
         if verify:
             report.update(verify_export(step, tmp, meta, tolerance=tolerance, shown=out,
                                         dtype=dtype))
-            report.update(trajectory_parity(model, tmp))
+            report.update(trajectory_parity(src, tmp))     # same precision on both sides
             if not report["max_abs_err_trajectory"] <= tolerance:
                 raise UserError(f"{out}: ONNX per-drone outputs differ from the torch batched "
                                 f"model by {report['max_abs_err_trajectory']:.3g} (> --tolerance "

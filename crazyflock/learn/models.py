@@ -2,8 +2,9 @@
 
 Every model is one set of weights with two equivalent forms:
 
-* `model.drone_step()` -> `DroneStep`, the per-drone recurrent form that runs on board (and is
-  what `crazyflock export` writes to ONNX): forward(obs (D,18), memory (D,M), inbox (D,K,S),
+* `model.drone_step()` -> `DroneStep`, the per-drone recurrent form that runs on board
+  (`crazyflock export` writes `drone_step(deploy=True)`: the same function with the transformer
+  layers in fewer ops, `EncoderLayer._deploy`): forward(obs (D,18), memory (D,M), inbox (D,K,S),
   inbox_mask (D,K)) -> (u (D,2), message (D,S), memory_out (D,M)). Each row uses only its own
   inputs; the inbox holds the messages the drone heard at this tick (its neighbours' `message`
   outputs of the previous tick, see `crazyflock.comm`); memory is zeros at reset.
@@ -246,17 +247,18 @@ class FlockNet(nn.Module):
         reset (empty inbox, zero memory); `reset` (B,W) bool marks further resets (an episode
         that started inside the window: ticks before it are ignored)."""
         b, w, n, _ = X.shape
-        X = X.to(torch.float32)
-        adj = adj.to(torch.float32)
-        memory = self.initial_memory(b * n)
-        message = torch.zeros(b, n, self.message_dim)
+        dtype = self.obs_mean.dtype                 # float32, or float64 after model.double()
+        X = X.to(dtype)
+        adj = adj.to(dtype)
+        memory = self.initial_memory(b * n, dtype)
+        message = torch.zeros(b, n, self.message_dim, dtype=dtype)
         u = None
         for t in range(w):
             a = adj[:, t]
             if t == 0:
                 a = torch.zeros_like(a)
             if reset is not None:
-                keep = (~reset[:, t]).to(torch.float32)            # (B,)
+                keep = (~reset[:, t]).to(dtype)                    # (B,)
                 a = a * keep[:, None, None]
                 memory = memory * keep.repeat_interleave(n)[:, None]
             agg = _reduce(a @ message, a.sum(-1, keepdim=True), self.aggr)
