@@ -125,7 +125,7 @@ def test_cli_train_writes_a_model_folder(tmp_path):
     r = _cli("train", "--model", "tgnn", "--L", "2", "--n", "4", "--steps", "30",
              "--expert-episodes", "6", "--iterations", "1", "--episodes-per-iter", "6",
              "--epochs", "2", "--dagger-epochs", "1", "--out", str(out), "--quiet",
-             "--threads", "1")
+             "--threads", "1", "--hidden", "32")
     assert r.returncode == 0, r.stderr
     meta = json.loads((out / "metadata.json").read_text())
     for key in ("architecture", "kind", "L", "dt", "rc", "observation_spec", "training_scenario",
@@ -135,7 +135,7 @@ def test_cli_train_writes_a_model_folder(tmp_path):
     assert meta["kind"] == "tgnn" and meta["L"] == 2 and meta["training_scenario"]["n"] == 4
     assert (out / "train.log").read_text().count("epoch") >= 3
     model, _ = checkpoint.load(out)
-    assert model.L == 2
+    assert model.L == 2 and model.hidden == 32 and meta["architecture"]["hidden"] == 32
 
 
 def test_cli_train_bad_arguments(tmp_path):
@@ -143,3 +143,6 @@ def test_cli_train_bad_arguments(tmp_path):
     assert r.returncode == 2 and "--L" in r.stderr and "Traceback" not in r.stderr
     r = _cli("train", "--model", "gcn", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
+    r = _cli("train", "--model", "stgnn", "--hidden", "30", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "--hidden: expected a multiple of 4" in r.stderr
+    assert not (tmp_path / "x").exists()                    # refused before anything is written

@@ -17,6 +17,9 @@ def add_arguments(parser):
     parser.add_argument("--out", required=True, help="model folder to write")
     parser.add_argument("--aggr", choices=("mean", "sum"), default="mean",
                         help="SAGEConv neighbour aggregation (default mean, as PyG)")
+    parser.add_argument("--hidden", type=int, default=128,
+                        help="hidden width (default 128, the paper's; a multiple of the 4 "
+                             "attention heads)")
     parser.add_argument("--n", type=int, default=20, help="robots in the training scenario")
     parser.add_argument("--steps", type=int, default=None,
                         help="episode length in ticks (default: the scenario's, 1200 at N=20)")
@@ -58,6 +61,9 @@ def run(args) -> int:
     for flag in ("expert_episodes", "episodes_per_iter", "epochs", "dagger_epochs", "threads"):
         if getattr(args, flag) < 1:
             raise UserError(f"--{flag.replace('_', '-')}: expected >= 1, got {getattr(args, flag)}")
+    if args.hidden < 8 or args.hidden % 4:
+        raise UserError(f"--hidden: expected a multiple of 4 (attention heads), >= 8, "
+                        f"got {args.hidden}")
     if args.iterations < 0:
         raise UserError(f"--iterations: expected >= 0, got {args.iterations}")
     if args.expert_episodes < 6:
@@ -85,12 +91,14 @@ def run(args) -> int:
                                     max_seconds=60.0 * args.max_minutes),
                   fit_k=replace(cfg.fit_k, epochs=args.dagger_epochs,
                                 max_seconds=60.0 * args.dagger_max_minutes))
-    log(f"crazyflock train --model {args.model} --L {args.L} --aggr {args.aggr} --out {out} "
+    log(f"crazyflock train --model {args.model} --L {args.L} --aggr {args.aggr} "
+        f"--hidden {args.hidden} --out {out} "
         f"(N={args.n}, seed={args.seed}, {args.threads} threads)")
     data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed,
                           cache=Path(args.data) if args.data else None, log=log, kick=cfg.kick)
     model, meta = train_policy(args.model, args.L, scenario, cfg, data=data, log=log,
-                               progress=None if not args.quiet else False, aggr=args.aggr)
+                               progress=None if not args.quiet else False, aggr=args.aggr,
+                               hidden=args.hidden)
     checkpoint.save(out, model, meta)
     log(f"wrote {out}: validation loss {meta['validation_loss']:.5f}, "
         f"{meta['epochs']} epochs, {meta['train_seconds']:.0f}s")

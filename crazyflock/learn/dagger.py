@@ -77,13 +77,13 @@ def git_commit() -> str | None:
 
 def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig(),
                  data: Dataset | None = None, log=print, progress: bool | None = None,
-                 aggr: str = "mean"):
+                 aggr: str = "mean", hidden: int = 128):
     """Train one model end to end. Returns (model, metadata dict for checkpoint.save)."""
     t0 = time.perf_counter()
     torch.manual_seed(cfg.seed)
     if data is None:
         data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed, log=log, kick=cfg.kick)
-    model = build(kind, L, aggr=aggr)
+    model = build(kind, L, aggr=aggr, hidden=hidden)
     set_normalization(model, data)
     name = f"{kind}_l{L}"
     fits = [fit(model, data, replace(cfg.fit0, seed=cfg.seed), desc=f"{name} expert",

@@ -68,7 +68,7 @@ class EncoderLayer(nn.Module):
         self.ff1, self.ff2 = nn.Linear(d, ff), nn.Linear(ff, d)
         self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
         # 1/sqrt(dk) as a float64 tensor: the ONNX exporter stores a Python float as float32,
-        # which would cost a float64 export 8 digits (deploy form only)
+        # which would leave a float64 export only float32-accurate (deploy form only)
         self.register_buffer("scale", torch.tensor(1.0 / math.sqrt(self.dk), dtype=torch.float64),
                              persistent=False)
 
