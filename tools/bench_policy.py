@@ -3,7 +3,7 @@
     .venv/bin/python tools/bench_policy.py [--model models/stgnn_l3.onnx] [--n 6 20 50]
                                            [--ticks 1000] [--threads 1]
 
-For each swarm size N, replays a recorded expert flight of the training scenario through three
+For each swarm size N, replays a recorded expert flight of the training scenario through four
 variants of the same `PolicyRunner.step` (same radio, same observe), round robin in blocks of
 `--block` ticks (load from other processes hits all alike). The first `--settle` ticks of each
 block run but are not counted: right after another variant ran, caches and ORT's arena are cold,

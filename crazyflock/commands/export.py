@@ -14,6 +14,7 @@ from pathlib import Path
 
 from crazyflock.comm import fits_p2p, message_bytes
 from crazyflock.errors import UserError
+from crazyflock.policy import PRECISIONS
 
 
 def add_arguments(parser):
@@ -22,7 +23,7 @@ def add_arguments(parser):
     parser.add_argument("--all", metavar="DIR",
                         help="export every model folder in DIR (e.g. models) to DIR/<name>.onnx")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
-    parser.add_argument("--precision", choices=("float32", "float64"), default="float32",
+    parser.add_argument("--precision", choices=tuple(PRECISIONS), default="float32",
                         help="the graph's floats (default float32, as on board; float64 to check "
                              "the deployed path against torch in closed loop)")
     parser.add_argument("--tolerance", type=float, default=1e-4,

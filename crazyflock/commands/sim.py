@@ -10,6 +10,7 @@ import json
 from pathlib import Path
 
 from crazyflock.errors import UserError
+from crazyflock.policy import PRECISIONS
 
 PLOT_FORMATS = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
@@ -26,7 +27,7 @@ def add_arguments(parser):
                         help="message-loss probability for learned policies (default 0)")
     parser.add_argument("--latency", type=int, default=0,
                         help="extra message latency in ticks for learned policies (default 0)")
-    parser.add_argument("--precision", choices=("float32", "float64"), default=None,
+    parser.add_argument("--precision", choices=tuple(PRECISIONS), default=None,
                         help="arithmetic of a model folder's torch policy (default float32; "
                              "float64 to compare with a float64 ONNX export in closed loop)")
     parser.add_argument("--json", type=Path, default=None, help="write the metrics to this JSON file")

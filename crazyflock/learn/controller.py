@@ -16,6 +16,7 @@ from crazyflock.comm import Radio
 from crazyflock.errors import UserError
 from crazyflock.learn import checkpoint
 from crazyflock.observe import observe
+from crazyflock.policy import PRECISIONS
 
 
 class TorchController:
@@ -26,14 +27,14 @@ class TorchController:
                  model=None, metadata=None, precision: str = "float32"):
         """precision "float64" widens the weights and every tensor (and the radio's messages):
         the reference a float64 ONNX export is compared with in closed loop (docs/policy.md)."""
-        if precision not in ("float32", "float64"):
-            raise UserError(f"precision: expected float32 or float64, got {precision!r}")
+        if precision not in PRECISIONS:
+            raise UserError(f"precision: expected one of {', '.join(PRECISIONS)}, "
+                            f"got {precision!r}")
         if model is None:
             model, metadata = checkpoint.load(path)
-        self.dtype = np.float64 if precision == "float64" else np.float32
+        self.dtype = PRECISIONS[precision][1]
         if precision == "float64":
             model = model.double()
-        self.precision = precision
         self.model, self.metadata = model.eval(), dict(metadata or {})
         self.step = model.drone_step().eval()
         self.name = Path(path).name if path is not None else f"{model.kind}_l{model.L}"
