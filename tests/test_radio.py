@@ -393,27 +393,32 @@ def test_fault_link_drop_reports_connection_lost(radio, toc_cache):
 
 
 def test_fault_downlink_loss_drops_log_packets(radio, toc_cache):
+    """Loss is measured against the packets' own firmware timestamps (one per 10 ms period), so
+    a loaded machine that stretches the wall-clock window cannot pass for fewer losses."""
     radio.add_drone(uri(1), position=(0, 0, 0), faults=FaultConfig(downlink_loss=0.3))
     radio.add_drone(uri(2), position=(1, 0, 0))
     radio.install()
-    counts = {}
+    received = {}
     for u in (uri(1), uri(2)):
         with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:
             lc = LogConfig("v", 10)
             lc.add_variable("pm.vbat", "float")
-            n = [0]
-            lc.data_received_cb.add_callback(lambda ts, d, lc, n=n: n.__setitem__(0, n[0] + 1))
+            stamps = []
+            lc.data_received_cb.add_callback(lambda ts, d, lc, s=stamps: s.append(ts))
             scf.cf.log.add_config(lc)
             lc.start()                     # create/start may need resends: wait for the stream
             deadline = time.time() + 3.0
-            while n[0] == 0 and time.time() < deadline:
+            while not stamps and time.time() < deadline:
                 time.sleep(0.01)
-            n0 = n[0]
-            time.sleep(1.0)
+            assert stamps, f"{u}: no log packet within 3 s of lc.start()"
+            time.sleep(2.0)
             lc.stop()
-            counts[u] = n[0] - n0
-    assert 85 <= counts[uri(2)] <= 110
-    assert 0.5 * counts[uri(2)] < counts[uri(1)] < 0.85 * counts[uri(2)]
+        periods = (stamps[-1] - stamps[0]) // 10 + 1          # packets the firmware sent
+        assert periods >= 150, f"{u}: only {periods} log periods in 2 s"
+        received[u] = len(stamps) / periods
+    assert received[uri(2)] >= 0.95
+    # 0.7 expected; +-0.15 is > 4 standard deviations of a binomial over >= 150 packets
+    assert 0.55 < received[uri(1)] / received[uri(2)] < 0.85
 
 
 def test_fault_uplink_loss_seen_in_crtp_rx_rate(radio, toc_cache):

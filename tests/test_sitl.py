@@ -220,14 +220,18 @@ LOSS_CLIENT = textwrap.dedent("""
         scf.wait_for_params()                   # request / reply traffic is not lost over UDP
         lc = LogConfig(name='v', period_in_ms=10)
         lc.add_variable('pm.vbat', 'float')
-        n = [0]
-        lc.data_received_cb.add_callback(lambda ts, d, c: n.__setitem__(0, n[0] + 1))
+        stamps = []
+        lc.data_received_cb.add_callback(lambda ts, d, c: stamps.append(ts))
         scf.cf.log.add_config(lc)
         lc.start()
-        time.sleep(0.3)
-        n0 = n[0]
-        time.sleep(1.0)
-        print(n[0] - n0)
+        deadline = time.time() + 5.0
+        while not stamps and time.time() < deadline:
+            time.sleep(0.01)
+        time.sleep(2.0)
+        lc.stop()
+        # the firmware stamps one packet per 10 ms period: the stamps say how many were sent
+        periods = (stamps[-1] - stamps[0]) // 10 + 1 if stamps else 0
+        print(len(stamps), periods)
 """)
 
 
@@ -241,8 +245,9 @@ def test_sitl_loss_drops_streamed_data_but_connects(tmp_path):
         res = subprocess.run([sys.executable, str(script), f"udp://127.0.0.1:{port}", str(tmp_path)],
                              capture_output=True, text=True, timeout=60)
         assert res.returncode == 0, res.stderr[-2000:]
-        received = int(res.stdout.strip().splitlines()[-1])
+        received, periods = map(int, res.stdout.strip().splitlines()[-1].split())
     finally:
         rc, _ = stop_server(proc)
-    assert 50 <= received <= 85          # ~70 of 100 log packets a second
+    assert periods >= 150, f"only {periods} log periods in 2 s"
+    assert 0.55 < received / periods < 0.85          # ~70 % of the log packets arrive
     assert rc in (0, 130)
