@@ -190,6 +190,10 @@ def test_loading_refuses_bad_metadata(tmp_path):
     (folder / checkpoint.METADATA).write_text(json.dumps(meta))
     with pytest.raises(UserError, match="does not match"):
         checkpoint.load(folder)
+    meta["architecture"].update(L=3, hidden=30)                  # 4 heads do not divide 30
+    (folder / checkpoint.METADATA).write_text(json.dumps(meta))
+    with pytest.raises(UserError, match=r"architecture: hidden: expected a multiple of heads \(4\)"):
+        checkpoint.load(folder)
     (folder / checkpoint.METADATA).write_text("{")
     with pytest.raises(UserError, match="not valid JSON"):
         checkpoint.load(folder)

@@ -421,6 +421,25 @@ def test_fault_downlink_loss_drops_log_packets(radio, toc_cache):
     assert 0.55 < received[uri(1)] / received[uri(2)] < 0.85
 
 
+@pytest.mark.parametrize("seed", range(3))          # each of 0..5 hung before the fix
+def test_heavy_loss_never_hangs_the_connect(toc_cache, seed):
+    """cflib sends the protocol-version handshake (link service, platform) once, without a
+    resend timer: a loss fault that dropped it left SyncCrazyflie waiting forever (seen under
+    load in CI). Over a Crazyradio the link layer retries it until acked; the mock spares it."""
+    r = MockRadio(seed=seed)
+    try:
+        (u,) = start(r, faults=FaultConfig(uplink_loss=0.6, downlink_loss=0.6))
+        done = threading.Event()
+
+        def connect():
+            with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)):
+                done.set()
+        threading.Thread(target=connect, daemon=True).start()
+        assert done.wait(30.0), f"seed {seed}: connect at 60 % loss each way still pending after 30 s"
+    finally:
+        r.close()
+
+
 def test_fault_uplink_loss_seen_in_crtp_rx_rate(radio, toc_cache):
     (u,) = start(radio, faults=FaultConfig(uplink_loss=0.5))
     with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:  # cflib resends lost requests

@@ -163,6 +163,8 @@ class FlockNet(nn.Module):
             raise ValueError(f"kind: expected one of {KINDS}, got {kind!r}")
         if int(L) < 1:
             raise ValueError(f"L: expected >= 1, got {L}")
+        if int(heads) < 1 or int(hidden) < int(heads) or int(hidden) % int(heads):
+            raise ValueError(f"hidden: expected a multiple of heads ({heads}), got {hidden}")
         self.kind, self.L, self.hidden, self.s = kind, int(L), int(hidden), int(msg_per_level)
         self.config = dict(kind=kind, L=self.L, hidden=self.hidden, msg_per_level=self.s,
                            ff=ff, heads=heads, layers=layers, obs_dim=OBS_DIM, aggr=aggr)

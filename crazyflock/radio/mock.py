@@ -57,13 +57,27 @@ def _address_of(uri: str) -> int:
         return 0
 
 
-# CRTP traffic a loss fault may drop on a link whose client cannot resend (cflib's UdpDriver):
-# streamed data (setpoints, HL commands, localization, log data, pings). Request / reply
-# services (TOCs, params, log settings, platform, memories, supervisor) are exempt there --
-# cflib would otherwise wait forever -- while the in-process driver lets cflib resend them.
+# CRTP traffic a loss fault may drop on every link: streamed data (setpoints, HL commands,
+# localization, log data, pings), which nobody resends on a real link either.
 def _lossy(header: int) -> bool:
     port, ch = (header >> 4) & 0x0F, header & 0x03
     return port in (3, 6, 7, 8) or (port == 5 and ch == 2) or (port == 15 and ch == 0)
+
+
+# Request / reply traffic cflib itself resends when its answer does not come (send_packet with an
+# expected reply): TOCs, param read / write, log settings, memories. A loss fault drops it too on a
+# link whose driver asks for that (the in-process one, as the Crazyradio driver); cflib's UdpDriver
+# does not, so there it is spared. The rest -- the link-service and platform version handshake,
+# param MISC writes, supervisor, console -- cflib sends once and waits for without a timer (a drop
+# hung the connect forever); over a Crazyradio the link layer retries it until it is acked, so no
+# loss fault drops it.
+def _resent(header: int) -> bool:
+    port, ch = (header >> 4) & 0x0F, header & 0x03
+    return port == 4 or (port == 2 and ch <= 2) or (port == 5 and ch <= 1)
+
+
+def _droppable(link, header: int) -> bool:
+    return _lossy(header) or (link.resends and _resent(header))
 
 
 class Link:
@@ -310,7 +324,7 @@ class MockRadio:
                 return
             link.sent += 1
             link._win[0] += 1
-            if (fl.uplink_loss and (link.resends or _lossy(header))
+            if (fl.uplink_loss and _droppable(link, header)
                     and self.rng.random() < fl.uplink_loss):
                 link.lost_up += 1
                 link._win[1] += 1
@@ -340,7 +354,7 @@ class MockRadio:
         d.tx_total += 1
         fl = d.faults
         link._win[2] += 1
-        if (fl.downlink_loss and (link.resends or _lossy(header))
+        if (fl.downlink_loss and _droppable(link, header)
                 and self.rng.random() < fl.downlink_loss):
             link.lost_down += 1
             link._win[3] += 1
