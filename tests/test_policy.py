@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -416,3 +417,16 @@ def test_precision_must_match_the_graph(tmp_path):
     with pytest.raises(UserError, match=r"h.onnx:metadata.precision: expected one of float32, "
                                         r"float64, got 'float16'"):
         PolicyRunner.load(half, dt=0.01, rc=1.0, n_drones=3)
+
+
+def test_bench_attention_forms_agree():
+    """tools/bench_attention.py: the deploy form's attention core and ORT's fused contrib op,
+    which docs/policy.md compares, compute the same thing (else the timing compares nothing)."""
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, str(root / "tools" / "bench_attention.py"),
+                          "--drones", "2", "5", "--calls", "3"],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    rows = [line.split() for line in res.stdout.splitlines() if line.split()[:1] in (["2"], ["5"])]
+    assert len(rows) == 4                                   # D = 2, 5 x all queries / last query
+    assert all(float(r[-1]) < 1e-5 for r in rows), res.stdout
