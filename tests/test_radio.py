@@ -424,8 +424,9 @@ def test_fault_downlink_loss_drops_log_packets(radio, toc_cache):
 @pytest.mark.parametrize("seed", range(3))          # each of 0..5 hung before the fix
 def test_heavy_loss_never_hangs_the_connect(toc_cache, seed):
     """cflib sends the protocol-version handshake (link service, platform) once, without a
-    resend timer: a loss fault that dropped it left SyncCrazyflie waiting forever (seen under
-    load in CI). Over a Crazyradio the link layer retries it until acked; the mock spares it."""
+    resend timer: a loss fault that dropped it left SyncCrazyflie waiting forever (found by
+    running the suite under CPU load). Over a Crazyradio the link layer retries it until acked;
+    the mock spares it."""
     r = MockRadio(seed=seed)
     try:
         (u,) = start(r, faults=FaultConfig(uplink_loss=0.6, downlink_loss=0.6))
