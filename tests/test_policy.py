@@ -430,3 +430,15 @@ def test_bench_attention_forms_agree():
     rows = [line.split() for line in res.stdout.splitlines() if line.split()[:1] in (["2"], ["5"])]
     assert len(rows) == 4                                   # D = 2, 5 x all queries / last query
     assert all(float(r[-1]) < 1e-5 for r in rows), res.stdout
+
+
+def test_profile_policy_reports_op_shares():
+    """tools/profile_policy.py (docs/policy.md quotes its shares) runs on the shipped model."""
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, str(root / "tools" / "profile_policy.py"),
+                          "--drones", "2", "--runs", "3"], capture_output=True, text=True,
+                         timeout=120)
+    assert res.returncode == 0, res.stderr[-2000:]
+    shares = {line.split()[0]: float(line.split()[-1].rstrip("%"))
+              for line in res.stdout.splitlines() if line.endswith("%")}
+    assert "Gemm" in shares and abs(sum(shares.values()) - 100.0) < 1.0, res.stdout
