@@ -37,6 +37,13 @@ REQUIRED = ("format", "kind", "L", "dt", "rc", "observation_spec", "message_dim"
             "inputs", "outputs")
 # metadata "precision" (absent: float32) -> the graph's tensor type and the runner's numpy dtype
 PRECISIONS = {"float32": ("tensor(float)", np.float32), "float64": ("tensor(double)", np.float64)}
+
+
+def precision_dtype(precision: str, where: str = "precision"):
+    """The numpy dtype of a precision name, or a UserError at `where` naming the choices."""
+    if precision not in PRECISIONS:
+        raise UserError(f"{where}: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    return PRECISIONS[precision][1]
 _REL_TOL = 1e-6
 
 
@@ -84,9 +91,7 @@ def parse_metadata(raw: dict, path) -> dict:
     for key in ("inputs", "outputs"):
         meta[key] = tuple(s for s in raw[key].split(",") if s)
     meta["precision"] = raw.get("precision", "float32")
-    if meta["precision"] not in PRECISIONS:
-        raise UserError(f"{path}:metadata.precision: expected one of {', '.join(PRECISIONS)}, "
-                        f"got {meta['precision']!r}")
+    precision_dtype(meta["precision"], f"{path}:metadata.precision")
     if "source" in raw:
         try:
             meta["source"] = json.loads(raw["source"])
@@ -158,7 +163,7 @@ def load_session(path, *, dt=None, rc=None, threads: int = 1):
 def _smoke_test(session, meta: dict, path) -> None:
     """One run on a neutral input (3 drones, 2 slots): shapes as declared, outputs finite."""
     d, k, s, m = 3, 2, meta["message_dim"], meta["memory_dim"]
-    f = PRECISIONS[meta["precision"]][1]
+    f = precision_dtype(meta["precision"])
     feeds = {"obs": np.zeros((d, OBS_DIM), f), "memory": np.zeros((d, m), f),
              "inbox": np.zeros((d, k, s), f), "inbox_mask": np.array([[1, 0], [1, 1], [0, 0]], f)}
     try:
@@ -194,7 +199,7 @@ class PolicyRunner:
         self.rc, self.n = float(rc), int(n_drones)
         self.loss, self.latency, self.seed, self.max_age = float(loss), int(latency), seed, max_age
         self.message_dtype = message_dtype
-        self.dtype = PRECISIONS[metadata.get("precision", "float32")][1]   # the graph's floats
+        self.dtype = precision_dtype(metadata["precision"])   # the graph's floats
         self.message_dim, self.memory_dim = metadata["message_dim"], metadata["memory_dim"]
         self.message_bytes = {"fp32": message_bytes(self.message_dim, "fp32"),
                               "fp16": message_bytes(self.message_dim, "fp16")}
@@ -303,7 +308,7 @@ class PolicyRunner:
 
     def describe(self) -> str:
         m = self.metadata
-        return (f"{self.path.name}: {m['kind']} L={m['L']} {m.get('precision', 'float32')} "
+        return (f"{self.path.name}: {m['kind']} L={m['L']} {m['precision']} "
                 f"dt={m['dt']:g} s Rc={m['rc']:g} m, "
                 f"message {self.message_dim} numbers = {self.message_bytes['fp32']} B fp32 / "
                 f"{self.message_bytes['fp16']} B fp16 (fits a 60-byte P2P packet: "

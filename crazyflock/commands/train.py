@@ -18,8 +18,8 @@ def add_arguments(parser):
     parser.add_argument("--aggr", choices=("mean", "sum"), default="mean",
                         help="SAGEConv neighbour aggregation (default mean, as PyG)")
     parser.add_argument("--hidden", type=int, default=128,
-                        help="hidden width (default 128, the paper's; a multiple of the 4 "
-                             "attention heads)")
+                        help="hidden width (default 128, the paper's; a multiple of the "
+                             "attention heads, crazyflock.learn.models.HEADS)")
     parser.add_argument("--n", type=int, default=20, help="robots in the training scenario")
     parser.add_argument("--steps", type=int, default=None,
                         help="episode length in ticks (default: the scenario's, 1200 at N=20)")
@@ -54,6 +54,7 @@ def run(args) -> int:
         raise UserError("train needs torch: pip install 'crazyflock[train]'") from None
     from crazyflock.learn import checkpoint
     from crazyflock.learn.dagger import DaggerConfig, expert_dataset, train_policy
+    from crazyflock.learn.models import HEADS
     from crazyflock.world import training_scenario
 
     if args.L < 1:
@@ -61,8 +62,8 @@ def run(args) -> int:
     for flag in ("expert_episodes", "episodes_per_iter", "epochs", "dagger_epochs", "threads"):
         if getattr(args, flag) < 1:
             raise UserError(f"--{flag.replace('_', '-')}: expected >= 1, got {getattr(args, flag)}")
-    if args.hidden < 8 or args.hidden % 4:
-        raise UserError(f"--hidden: expected a multiple of 4 (attention heads), >= 8, "
+    if args.hidden < 8 or args.hidden % HEADS:   # FlockNet checks it too; here before any data
+        raise UserError(f"--hidden: expected a multiple of {HEADS} (attention heads), >= 8, "
                         f"got {args.hidden}")
     if args.iterations < 0:
         raise UserError(f"--iterations: expected >= 0, got {args.iterations}")

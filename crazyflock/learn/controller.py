@@ -16,7 +16,7 @@ from crazyflock.comm import Radio
 from crazyflock.errors import UserError
 from crazyflock.learn import checkpoint
 from crazyflock.observe import observe
-from crazyflock.policy import PRECISIONS
+from crazyflock.policy import precision_dtype
 
 
 class TorchController:
@@ -27,12 +27,9 @@ class TorchController:
                  model=None, metadata=None, precision: str = "float32"):
         """precision "float64" widens the weights and every tensor (and the radio's messages):
         the reference a float64 ONNX export is compared with in closed loop (docs/policy.md)."""
-        if precision not in PRECISIONS:
-            raise UserError(f"precision: expected one of {', '.join(PRECISIONS)}, "
-                            f"got {precision!r}")
+        self.dtype = precision_dtype(precision)
         if model is None:
             model, metadata = checkpoint.load(path)
-        self.dtype = PRECISIONS[precision][1]
         if precision == "float64":
             model = model.double()
         self.model, self.metadata = model.eval(), dict(metadata or {})

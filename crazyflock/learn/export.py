@@ -24,7 +24,7 @@ import numpy as np
 
 from crazyflock import __version__
 from crazyflock.errors import UserError
-from crazyflock.policy import FORMAT, INPUTS, OBS_SPEC, OUTPUTS, PRECISIONS, load_session
+from crazyflock.policy import FORMAT, INPUTS, OBS_SPEC, OUTPUTS, load_session, precision_dtype
 
 OPSET = 18
 
@@ -79,8 +79,7 @@ def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
     import onnx
     import torch
 
-    if precision not in PRECISIONS:
-        raise UserError(f"precision: expected one of {', '.join(PRECISIONS)}, got {precision!r}")
+    precision_dtype(precision)                       # a UserError for an unknown name
     dtype = torch.float64 if precision == "float64" else torch.float32
     out = Path(out)
     src = copy.deepcopy(model).double() if precision == "float64" else model

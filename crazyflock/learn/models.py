@@ -53,6 +53,7 @@ from torch import nn
 OBS_DIM = 18
 KINDS = ("stgnn", "dgnn", "tgnn")
 MSG_PER_LEVEL = 8
+HEADS = 4       # attention heads of both transformers: hidden must be a multiple of it
 CLAMP = 10.0   # standardized inputs are clipped to +-10 sigma (X's 1/r^2 terms are heavy-tailed)
 
 
@@ -122,7 +123,7 @@ class EncoderLayer(nn.Module):
 class SeqFuse(nn.Module):
     """Transformer encoder over a short sequence; returns the last position's output."""
 
-    def __init__(self, length: int, d: int = 128, heads: int = 4, ff: int = 16, layers: int = 2):
+    def __init__(self, length: int, d: int = 128, heads: int = HEADS, ff: int = 16, layers: int = 2):
         super().__init__()
         self.pos = nn.Parameter(torch.zeros(length, d))
         nn.init.normal_(self.pos, std=0.02)
@@ -154,7 +155,7 @@ class FlockNet(nn.Module):
     """STGNN (both branches), DGNN (spatial) or TGNN (temporal) with history/hop depth L."""
 
     def __init__(self, kind: str = "stgnn", L: int = 3, hidden: int = 128,
-                 msg_per_level: int = MSG_PER_LEVEL, ff: int = 16, heads: int = 4,
+                 msg_per_level: int = MSG_PER_LEVEL, ff: int = 16, heads: int = HEADS,
                  layers: int = 2, aggr: str = "mean"):
         super().__init__()
         if aggr not in AGGRS:
