@@ -120,7 +120,8 @@ class FlightViz:
         if lost_obstacles is not None and len(lost_obstacles):
             lo = np.asarray(lost_obstacles)
             rec.log("world/lost_drones", rr.Cylinders3D(
-                lengths=np.full(len(lo), 0.3), radii=lo[:, 2], centers=np.c_[lo[:, :2], np.full(len(lo), 0.15)],
+                lengths=np.full(len(lo), 0.3), radii=lo[:, 2],
+                centers=np.c_[lo[:, :2], np.full(len(lo), 0.15)],
                 colors=[(255, 120, 0)] * len(lo)))
 
     def close(self) -> None:

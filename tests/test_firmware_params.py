@@ -31,7 +31,8 @@ def test_invalid_param_file(tmp_path, text, expected):
     p.write_text(text)
     with pytest.raises(UserError) as e:
         load_param_file(p)
-    assert str(e.value).startswith(f"{p}:{expected}") or str(e.value).startswith(f"{p}: {expected}"), str(e.value)
+    msg = str(e.value)
+    assert msg.startswith(f"{p}:{expected}") or msg.startswith(f"{p}: {expected}"), msg
 
 
 def test_layers_all_type_drone(tmp_path):
@@ -71,7 +72,8 @@ def test_apply_writes_and_reads_back(cf):
 
 
 @pytest.mark.parametrize("wanted,problem", [
-    ({"stabilizer.notAParam": 1}, "stabilizer.notAParam: unknown parameter (not in this drone's firmware TOC)"),
+    ({"stabilizer.notAParam": 1},
+     "stabilizer.notAParam: unknown parameter (not in this drone's firmware TOC)"),
     ({"deck.bcLighthouse4": 0}, "deck.bcLighthouse4: parameter is read-only"),
     ({"stabilizer.estimator": 300}, "stabilizer.estimator: 300 is outside uint8_t's range [0, 255]"),
     ({"stabilizer.estimator": 1.5}, "stabilizer.estimator: uint8_t parameter needs an integer, got 1.5"),

@@ -3,7 +3,6 @@ exit 2, no traceback, and no link opened (validation runs before cflib is even i
 
 from __future__ import annotations
 
-import copy
 import sys
 from pathlib import Path
 

@@ -13,6 +13,7 @@ import pytest
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.swarm import CachedCfFactory, Swarm
+from cflib.crtp.exceptions import WrongUriType
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
@@ -130,7 +131,7 @@ def test_unknown_uri_is_not_served(radio):
     assert drivers[0].__name__ == "MockRadioDriver"
     found = [x[0] for x in cflib.crtp.scan_interfaces()]
     assert found[:1] == [uri(1)]
-    with pytest.raises(Exception):
+    with pytest.raises(WrongUriType):
         drivers[0]().connect(uri(9), None, None)
     radio.uninstall()
     assert all(c.__name__ != "MockRadioDriver" for c in cflib.crtp.CLASSES)
@@ -450,7 +451,8 @@ def test_fault_uplink_loss_seen_in_crtp_rx_rate(radio, toc_cache):
         got = []
         lc.data_received_cb.add_callback(lambda ts, d, lc: got.append(d["crtp.rxRate"]))
         lc.start()                         # create/start may need resends: wait for the stream
-        send = lambda c: c.commander.send_setpoint(0, 0, 0, 0)
+        def send(c):
+            c.commander.send_setpoint(0, 0, 0, 0)
         t0 = time.monotonic()
         while not got and time.monotonic() - t0 < 5.0:
             stream(scf.cf, 0.1, send)

@@ -137,7 +137,8 @@ def test_flight_file_positions_probe_and_clean_stop(tmp_path):
         assert s.recvfrom(64)[0] == b"\xff"
         s.close()
         # a second server on the same ports is a clear error, not a traceback
-        res = subprocess.run([sys.executable, "-m", "crazyflock.cli", "sitl", "--n", "1", "--port", str(port)],
+        res = subprocess.run([sys.executable, "-m", "crazyflock.cli", "sitl", "--n", "1",
+                              "--port", str(port)],
                              capture_output=True, text=True, timeout=30)
         assert res.returncode == 2 and "--port" in res.stderr and "Traceback" not in res.stderr
     finally:

@@ -178,14 +178,14 @@ def main(argv=None):
     print("per-tick compute (comm + observe + inference), ms")
     head = f"{'N':>4} " + "".join(f"{v + ' med':>20}{'p99':>8}" for v in VARIANTS)
     print(head + f"{'per-drone/batched':>19}{'trainform/batched':>19}{'torch/batched':>15}")
-    for n, (stats, split, agree, _) in results.items():
+    for n, (stats, _split, _agree, _) in results.items():
         row = f"{n:>4} " + "".join(f"{stats[v][0]:>20.3f}{stats[v][1]:>8.3f}" for v in VARIANTS)
         b = stats["ort-batched"][0]
         print(row + f"{stats['ort-per-drone'][0] / b:>18.1f}x{stats['ort-trainform'][0] / b:>18.2f}x"
               f"{stats['torch-eager'][0] / b:>14.1f}x")
     print()
     print("ort-batched split (median ms): comm / observe / inference; max |u - u_ort-batched|")
-    for n, (stats, split, agree, _) in results.items():
+    for n, (_stats, split, agree, _) in results.items():
         print(f"{n:>4}  {split['comm']:.3f} / {split['observe']:.3f} / {split['inference']:.3f}"
               f"    per-drone {agree['ort-per-drone']:.1e}, trainform {agree['ort-trainform']:.1e}, "
               f"torch {agree['torch-eager']:.1e}")

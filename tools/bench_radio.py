@@ -7,9 +7,9 @@ time for Swarm.open_links() and until every drone's params are read, with an emp
 and then with the cache it filled (ratio side by side); then, with every drone streaming a
 6-float stateEstimate log block at 10 ms while one thread sends velocity setpoints to all at
 --rate Hz: achieved log rate, setpoints sent and received by the firmware, all uplink packets
-(incl. cflib's 10 Hz pings) per drone, log periods missed, packets lost, and CPU (whole process -- cflib + sender + simulation -- and the simulation
-thread alone) as a percentage of one core. First, the flight model's cost per tick with the
-numba kernel and with its numpy reference, side by side.
+(incl. cflib's 10 Hz pings) per drone, log periods missed, packets lost, and CPU (whole process --
+cflib + sender + simulation -- and the simulation thread alone) as a percentage of one core. First,
+the flight model's cost per tick with the numba kernel and with its numpy reference, side by side.
 """
 
 from __future__ import annotations
@@ -108,7 +108,8 @@ def stream(swarm, radio, uris, seconds, rate):
         setpoints = c1[u]["setpoints"] - c0[u]["setpoints"]
         res.append(dict(uri=u, log_hz=(counts[u] - n0[u]) / span, sent_hz=sent[u] / span,
                         setpoint_hz=setpoints / span, handled_hz=handled / span, missed=gaps[u] - g0[u],
-                        lost=(c1[u]["lost_up"] - c0[u]["lost_up"]) + (c1[u]["lost_down"] - c0[u]["lost_down"])))
+                        lost=(c1[u]["lost_up"] - c0[u]["lost_up"])
+                        + (c1[u]["lost_down"] - c0[u]["lost_down"])))
     proc_pct = 100.0 * (p_cpu1 - p_cpu0) / span
     sim_pct = None if s_cpu0 is None else 100.0 * (s_cpu1 - s_cpu0) / span
     return res, proc_pct, sim_pct, span

@@ -21,21 +21,25 @@ FAULT_FLAGS = [  # flag, FaultConfig field, type, help
     ("--link-drop-at", "link_drop_at_s", float, "drone goes silent S seconds after its link opened"),
     ("--lighthouse-dropout-at", "lighthouse_dropout_at_s", float,
      "Lighthouse lost S seconds after the link opened (estimate freezes, variance grows)"),
-    ("--lighthouse-dropout-s", "lighthouse_dropout_s", float, "how long the dropout lasts (default: for good)"),
+    ("--lighthouse-dropout-s", "lighthouse_dropout_s", float,
+     "how long the dropout lasts (default: for good)"),
     ("--low-battery-at", "low_battery_at_s", float, "battery sags below pm.lowVoltage at S seconds"),
-    ("--position-noise", "position_noise_m", float, "Lighthouse estimate noise, 1 sigma (m, default 0.002)"),
+    ("--position-noise", "position_noise_m", float,
+     "Lighthouse estimate noise, 1 sigma (m, default 0.002)"),
 ]
 
 
 def add_arguments(parser):
     parser.add_argument("flight", nargs="?", help="flight file: start positions from its drones: list")
-    parser.add_argument("--n", type=int, default=None, help="number of drones (default 6, or the flight file's)")
+    parser.add_argument("--n", type=int, default=None,
+                        help="number of drones (default 6, or the flight file's)")
     parser.add_argument("--port", type=int, default=19850, help="UDP port of drone 0 (default 19850)")
     parser.add_argument("--host", default="127.0.0.1",
                         help="address to bind (default 127.0.0.1: loopback only)")
     parser.add_argument("--seed", type=int, default=0, help="noise / loss seed")
     parser.add_argument("--spacing", type=float, default=0.5, help="x spacing of the default row (m)")
-    parser.add_argument("--auto-arm", action="store_true", help="drones arm themselves (no arming request needed)")
+    parser.add_argument("--auto-arm", action="store_true",
+                        help="drones arm themselves (no arming request needed)")
     parser.add_argument("--fault-drones", default=None,
                         help="comma-separated drone indices the fault flags apply to (default: all)")
     parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
@@ -100,7 +104,8 @@ def run(args) -> int:
         try:
             targets = {int(x) for x in args.fault_drones.split(",")}
         except ValueError:
-            raise UserError(f"--fault-drones: expected comma-separated indices, got {args.fault_drones!r}") from None
+            raise UserError("--fault-drones: expected comma-separated indices, "
+                            f"got {args.fault_drones!r}") from None
         bad = [k for k in targets if not 0 <= k < len(starts)]
         if bad:
             raise UserError(f"--fault-drones: no drone {bad[0]} (have 0..{len(starts) - 1})")
@@ -121,7 +126,8 @@ def run(args) -> int:
     print(f"serving {len(starts)} simulated Crazyflies; Ctrl-C to stop", flush=True)
 
     stop = threading.Event()
-    old = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if threading.current_thread() is threading.main_thread() else None
+    on_main = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if on_main else None
     code = 0
     try:
         t_end = None if args.duration is None else time.monotonic() + args.duration

@@ -15,7 +15,6 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from crazyflock.learn.controller import TorchController
@@ -24,7 +23,7 @@ from crazyflock.learn.models import build
 from crazyflock.learn.train import FitConfig, fit, set_normalization
 
 
-@dataclass
+@dataclass(frozen=True)
 class DaggerConfig:
     expert_episodes: int = 36
     kick: float = 0.5              # m/s velocity kicks every second in the expert episodes

@@ -19,7 +19,7 @@ from crazyflock.learn.models import FlockNet
 from crazyflock.progress import Progress
 
 
-@dataclass
+@dataclass(frozen=True)
 class FitConfig:
     epochs: int = 200          # upper bound; early stopping usually ends sooner
     lr: float = 1e-3

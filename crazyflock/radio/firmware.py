@@ -25,7 +25,8 @@ log = logging.getLogger(__name__)
 PROTOCOL_VERSION = 12         # supervisor port, current generic-commander types, v2 TOCs
 FIRMWARE_VERSION = b"2025.02+crazyflock"
 # ports
-P_CONSOLE, P_PARAM, P_COMMANDER, P_MEM, P_LOG, P_LOC, P_GENERIC, P_HL, P_SUPERVISOR = 0, 2, 3, 4, 5, 6, 7, 8, 9
+(P_CONSOLE, P_PARAM, P_COMMANDER, P_MEM, P_LOG, P_LOC, P_GENERIC, P_HL,
+ P_SUPERVISOR) = 0, 2, 3, 4, 5, 6, 7, 8, 9
 P_PLATFORM, P_LINK = 13, 15
 LOG_MAX_BLOCKS = 16
 LOG_MAX_OPS = 128

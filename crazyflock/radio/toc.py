@@ -68,7 +68,7 @@ def _build_log():
     add("stateEstimate", "pitch", "float", lambda s: s.f.attitude_deg()[1])
     add("stateEstimate", "yaw", "float", lambda s: s.f.yaw)
     for i, a in enumerate(("qx", "qy", "qz", "qw")):
-        add("stateEstimate", a, "float", (lambda i: lambda s: s.f.quaternion()[:, i])(i))
+        add("stateEstimate", a, "float", lambda s, i=i: s.f.quaternion()[:, i])
     for i, a in enumerate("xyz"):
         add("stateEstimateZ", a, "int16_t", _ax("est_p", i, 1000.0))
     for i, a in enumerate("xyz"):
@@ -88,8 +88,8 @@ def _build_log():
     for i, a in enumerate("XYZ"):
         add("posCtl", "targetV" + a, "float", _ax("cmd_v", i))
     for i, a in enumerate("xyz"):
-        add("acc", a, "float", (lambda i: lambda s: (s.f.acc[:, i] + (9.81 if i == 2 else 0.0)
-                                                     * (s.f.motors | (s.f.p[:, 2] <= 0))) / 9.81)(i))
+        add("acc", a, "float", lambda s, i=i: (s.f.acc[:, i] + (9.81 if i == 2 else 0.0)
+                                               * (s.f.motors | (s.f.p[:, 2] <= 0))) / 9.81)
     add("gyro", "x", "float", lambda s: np.zeros(s.f.n))
     add("gyro", "y", "float", lambda s: np.zeros(s.f.n))
     add("gyro", "z", "float", lambda s: s.f.yawrate)

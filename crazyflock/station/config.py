@@ -97,7 +97,8 @@ class Leader(_Strict):
 class Control(_Strict):
     rate_hz: Annotated[float, Field(allow_inf_nan=False, ge=10.0, le=500.0)] = 100.0
     setpoint: Literal["velocity", "position"] = "velocity"
-    altitude_gain: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=10.0)] = 2.0  # velocity mode: vz = k (z* - z)
+    # velocity mode: vz = k (z* - z)
+    altitude_gain: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=10.0)] = 2.0
     # velocity mode: send v_ref + lead * a, a feed-forward through the drones' velocity response
     # (first-order fit of the firmware-PID response on the mock: ~0.25 s; fit yours from ticks.csv)
     velocity_lead_s: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)] = 0.25

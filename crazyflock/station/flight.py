@@ -184,7 +184,7 @@ class FlightRunner:
     def _preflight(self) -> None:
         """Per drone: protocol, Lighthouse deck, estimator converged, battery, base stations,
         position (arena, obstacles, start, each other), supervisor can arm."""
-        f, s = self.f, self.spec.safety
+        s = self.spec.safety
         from cflib.utils.reset_estimator import reset_estimator
 
         def one(scf, i):
@@ -508,7 +508,8 @@ class FlightRunner:
                     if phase == "hover" and now - t_phase >= spec.hover_s:
                         begin_landing("flight complete", "info")
                     if phase == "settle" and now >= settle_until:
-                        begin_landing(f"lost drone(s): {', '.join(self.labels[i] for i in np.flatnonzero(~active))}", "error")
+                        lost = ', '.join(self.labels[i] for i in np.flatnonzero(~active))
+                        begin_landing(f"lost drone(s): {lost}", "error")
                 if phase == "land":
                     on_ground = np.isfinite(snap.pos[:, 2]) & (snap.pos[:, 2] - z0 < LANDED_Z)
                     newly = on_ground & ~landed & (now - t_land >= 0.2)

@@ -147,7 +147,7 @@ class SwarmLink:
             except Exception:  # noqa: BLE001 -- the link may be gone
                 pass
         self._log_configs = []
-        for i, uri in enumerate(self.uris):
+        for uri in self.uris:
             try:
                 if self.scf[uri].is_link_open():
                     self.scf[uri].close_link()
