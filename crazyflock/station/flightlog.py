@@ -18,7 +18,8 @@ COLUMNS = ["t", "tick", "phase", "drone", "uri", "active",
            "x", "y", "z", "vx", "vy", "vz", "state_age_ms",
            "sp_x", "sp_y", "sp_z", "sp_vx", "sp_vy", "sp_vz",
            "u_x", "u_y", "heard", "link_quality", "vbat", "pos_var",
-           "packets_sent", "packets_received", "state_missed"]
+           "packets_sent", "packets_received", "state_missed",
+           "leader_x", "leader_y", "leader_vx", "leader_vy"]   # world; empty when no leader
 
 
 class FlightLog:
@@ -33,10 +34,13 @@ class FlightLog:
         self._last_flush = time.monotonic()
         self.rows = 0
 
-    def tick(self, t, k, phase, labels, uris, active, snap, sp_pos, sp_vel, u, heard, link):
-        """Write N rows. sp_pos/sp_vel (N,3) world (nan when not sent), u (N,2) policy frame."""
+    def tick(self, t, k, phase, labels, uris, active, snap, sp_pos, sp_vel, u, heard, link,
+             leader=None):
+        """Write N rows. sp_pos/sp_vel (N,3) world (nan when not sent), u (N,2) policy frame,
+        leader (p_r, v_r) world (2,) each, or None: what `crazyflock analyze` needs for the expert."""
         n = len(labels)
         r = lambda x: "" if not np.isfinite(x) else f"{x:.4f}"  # noqa: E731
+        lead = ["", "", "", ""] if leader is None else [r(float(x)) for x in (*leader[0], *leader[1])]
         rows = []
         for i in range(n):
             rows.append([f"{t:.3f}", k, phase, labels[i], uris[i], int(active[i]),
@@ -45,7 +49,7 @@ class FlightLog:
                          *(r(x) for x in sp_pos[i]), *(r(x) for x in sp_vel[i]),
                          *(r(x) for x in u[i]), int(heard[i]), r(snap.lq[i]), r(snap.vbat[i]),
                          r(snap.var[i]), int(link.packets_sent[i]), int(link.packets_received[i]),
-                         int(link.state_missed[i])])
+                         int(link.state_missed[i]), *lead])
         self._w.writerows(rows)
         self.rows += n
         self.maybe_flush()
