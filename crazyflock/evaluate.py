@@ -13,11 +13,11 @@ from pathlib import Path
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from tqdm import tqdm
 
 from crazyflock.control.expert import ExpertController, expert_action, expert_rollout, warm_up
 from crazyflock.errors import UserError
 from crazyflock.metrics import FlockMetrics, summarize
-from crazyflock.progress import Progress
 from crazyflock.world.batch import World
 from crazyflock.world.scenario import Scenario, sample_initial
 
@@ -80,7 +80,7 @@ def run_trials(scenario: Scenario, controller: Controller, trials: int, seed: in
     traj = [world.p.copy()] if record else None
     robot_steps = 0
     t0 = time.perf_counter()
-    with Progress(scenario.steps, f"sim {controller.name}", enabled=None if progress else False) as bar:
+    with _bar(scenario.steps, f"sim {controller.name}", progress) as bar:
         for _ in range(scenario.steps):
             p_r, v_r = world.leader()
             u = np.clip(np.asarray(controller(world.p, world.v, p_r, v_r, obs), dtype=np.float64),
@@ -100,6 +100,12 @@ def run_trials(scenario: Scenario, controller: Controller, trials: int, seed: in
                        scenario.leader_trajectory()[0] if record else None)
 
 
+def _bar(total: int, desc: str, progress: bool):
+    """A tqdm bar on stderr; shown only on a terminal (and never when progress is False)."""
+    return tqdm(total=total, desc=desc, unit="tick", disable=None if progress else True,
+                leave=False)
+
+
 def _live(world: World) -> np.ndarray:
     """Episodes whose current state is to be scored: running, or collided on this very tick."""
     return (world.collided_at < 0) | (world.collided_at == world.t)
@@ -110,7 +116,7 @@ def _run_expert(scenario, controller, trials, seed, record, progress) -> TrialRe
     controller.reset(scenario, trials, seed)
     p0, v0 = sample_initial(scenario, trials, np.random.default_rng(seed))  # same draw as World
     t0 = time.perf_counter()
-    with Progress(scenario.steps + 1, "sim expert", enabled=None if progress else False) as bar:
+    with _bar(scenario.steps + 1, "sim expert", progress) as bar:
         done = [0]
 
         def tick(t):

@@ -138,6 +138,58 @@ def test_cli_train_writes_a_model_folder(tmp_path):
     assert model.L == 2 and model.hidden == 32 and meta["architecture"]["hidden"] == 32
 
 
+TINY_TRAIN = ("--model", "stgnn", "--L", "1", "--n", "4", "--steps", "30", "--expert-episodes", "6",
+              "--iterations", "1", "--episodes-per-iter", "6", "--epochs", "2", "--dagger-epochs", "1",
+              "--hidden", "16", "--quiet", "--threads", "1", "--device", "cpu")
+
+
+def _weights(folder):
+    return torch.load(folder / "weights.pt", weights_only=True)
+
+
+def test_cli_train_is_reproducible(tmp_path):
+    """Same arguments and seed: bit-identical weights; another seed: other weights. The recipe,
+    the device and the code's commit are recorded."""
+    runs = {}
+    for name, seed in (("a", "0"), ("b", "0"), ("c", "1")):
+        r = _cli("train", *TINY_TRAIN, "--seed", seed, "--out", str(tmp_path / name))
+        assert r.returncode == 0, r.stderr
+        runs[name] = _weights(tmp_path / name)
+    assert runs["a"].keys() == runs["b"].keys()
+    assert all(torch.equal(runs["a"][k], runs["b"][k]) for k in runs["a"])
+    assert not all(torch.equal(runs["a"][k], runs["c"][k]) for k in runs["a"])
+    meta = json.loads((tmp_path / "a" / "metadata.json").read_text())
+    assert meta["recipe"]["seed"] == 0 and meta["recipe"]["epochs"] == 2
+    assert meta["recipe"]["device"] == "cpu" and meta["device"] == "cpu"
+    assert meta["recipe"]["max_minutes"] is None and meta["time_capped_fits"] == 0
+    assert [f["stop"] for f in meta["fits"]] == ["max epochs"] * 2 and meta["gradient_steps"] > 0
+    assert set(meta["git"]) == {"commit", "dirty"}
+
+
+def test_git_state_outside_a_checkout(tmp_path):
+    from crazyflock.learn.dagger import git_commit, git_state
+
+    assert git_state(tmp_path) == {"commit": None, "dirty": None}
+    assert git_commit(tmp_path) is None
+
+
+def test_time_cap_is_reported_not_a_budget(tiny):
+    _, data = tiny
+    model = build("tgnn", 1, hidden=16)
+    set_normalization(model, data)
+    rec = fit(model, data, FitConfig(epochs=50, stride=4, batch=16, patience=100, max_seconds=0.0),
+              progress=False)
+    assert rec["stop"] == "time cap" and rec["epochs"] == 1
+
+
+def test_cli_train_device(tmp_path):
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a GPU: --device cuda would train")
+    r = _cli("train", *TINY_TRAIN, "--device", "cuda", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "--device: cuda requested" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "x").exists()
+
+
 def test_cli_train_bad_arguments(tmp_path):
     r = _cli("train", "--model", "stgnn", "--L", "0", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "--L" in r.stderr and "Traceback" not in r.stderr
@@ -145,4 +197,6 @@ def test_cli_train_bad_arguments(tmp_path):
     assert r.returncode == 2 and "Traceback" not in r.stderr
     r = _cli("train", "--model", "stgnn", "--hidden", "30", "--out", str(tmp_path / "x"))
     assert r.returncode == 2 and "--hidden: expected a multiple of 4" in r.stderr
+    r = _cli("train", "--model", "stgnn", "--max-minutes", "0", "--out", str(tmp_path / "x"))
+    assert r.returncode == 2 and "--max-minutes: expected > 0" in r.stderr
     assert not (tmp_path / "x").exists()                    # refused before anything is written

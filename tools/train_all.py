@@ -8,11 +8,12 @@ One `crazyflock train` per model (same seed; the expert dataset is generated onc
 through an npz cache), `--jobs` at a time, one torch thread each (so at most 2 threads with the
 default). Prints each model's wall time and the total.
 
-Recipes: STGNN L=3, the model the flights use, is trained with sum aggregation and twice the
-default wall-clock budgets (`STGNN_L3`): the recipe that completes every trial at N = 20..50
-(docs/learning.md, "Looking closer"); the other four keep the default recipe. With --jobs 2 the
-five took 31.4 min of wall time from scratch (docs/learning.md), STGNN L=3 ~20 min of it on one
-core.
+Recipes: epoch budgets (reproducible: the same recipe and seed give the same weights), set to
+the epochs today's shipped models ran under their former wall-clock budgets (first fit / each
+DAgger refit, from their metadata.json). STGNN L=3, the model the flights use, is trained with
+sum aggregation (`STGNN_L3`): the recipe that completes every trial at N = 20..50
+(docs/learning.md, "Looking closer"). With --jobs 2 and the former wall-clock budgets the five
+took 31.4 min of wall time from scratch (docs/learning.md), STGNN L=3 ~20 min of it on one core.
 """
 
 from __future__ import annotations
@@ -25,11 +26,12 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-STGNN_L3 = ("--aggr", "sum", "--max-minutes", "6", "--dagger-max-minutes", "2.4",
-            "--dagger-epochs", "20")
+STGNN_L3 = ("--aggr", "sum", "--epochs", "26", "--dagger-epochs", "8")
 # (kind, L, recipe), most expensive first, so that two jobs finish together
-MODELS = (("stgnn", 3, STGNN_L3), ("stgnn", 2, ()), ("dgnn", 3, ()), ("stgnn", 1, ()),
-          ("tgnn", 3, ()))
+MODELS = (("stgnn", 3, STGNN_L3), ("stgnn", 2, ("--epochs", "6", "--dagger-epochs", "3")),
+          ("dgnn", 3, ("--epochs", "8", "--dagger-epochs", "4")),
+          ("stgnn", 1, ("--epochs", "12", "--dagger-epochs", "5")),
+          ("tgnn", 3, ("--epochs", "23", "--dagger-epochs", "6")))
 
 
 def main(argv=None):

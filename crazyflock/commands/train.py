@@ -2,10 +2,15 @@
 
 Writes OUT/weights.pt (plain state_dict), OUT/metadata.json and OUT/train.log (written as
 training goes). Needs the `train` extra (torch).
+
+Reproducible: budgets are epochs, every draw comes from --seed, torch runs --threads threads, so
+the same arguments give bit-identical weights on CPU. metadata.json records the recipe (every
+argument) and the code's git commit and dirty flag. --max-minutes is only a safety cap.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 KINDS = ("stgnn", "dgnn", "tgnn")
@@ -29,12 +34,19 @@ def add_arguments(parser):
                         help="std of the velocity kicks (m/s, every 1 s) in expert episodes")
     parser.add_argument("--iterations", type=int, default=5, help="DAgger iterations")
     parser.add_argument("--episodes-per-iter", type=int, default=6)
-    parser.add_argument("--epochs", type=int, default=200, help="max epochs of the first fit")
-    parser.add_argument("--dagger-epochs", type=int, default=10, help="max epochs per refit")
-    parser.add_argument("--max-minutes", type=float, default=3.0,
-                        help="wall-clock budget of the first fit (default 3; recorded)")
-    parser.add_argument("--dagger-max-minutes", type=float, default=1.2,
-                        help="wall-clock budget of each DAgger refit (default 1.2)")
+    parser.add_argument("--epochs", type=int, default=30,
+                        help="epoch budget of the first fit (default 30; early stopping may end "
+                             "it sooner)")
+    parser.add_argument("--dagger-epochs", type=int, default=10,
+                        help="epoch budget of each DAgger refit (default 10)")
+    parser.add_argument("--max-minutes", type=float, default=None,
+                        help="optional wall-clock safety cap per first fit (default none; a fit "
+                             "it cuts short is reported and recorded: not reproducible)")
+    parser.add_argument("--dagger-max-minutes", type=float, default=None,
+                        help="optional wall-clock safety cap per DAgger refit (default none)")
+    parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
+                        help="where to fit (default auto: cuda if torch sees a GPU, else cpu; "
+                             "rollouts run on CPU)")
     parser.add_argument("--data", default=None,
                         help="expert dataset cache (.npz, created if missing)")
     parser.add_argument("--threads", type=int, default=1,
@@ -55,6 +67,7 @@ def run(args) -> int:
     from crazyflock.learn import checkpoint
     from crazyflock.learn.dagger import DaggerConfig, expert_dataset, train_policy
     from crazyflock.learn.models import HEADS
+    from crazyflock.learn.train import resolve_device
     from crazyflock.world import training_scenario
 
     if args.L < 1:
@@ -69,10 +82,18 @@ def run(args) -> int:
         raise UserError(f"--iterations: expected >= 0, got {args.iterations}")
     if args.expert_episodes < 6:
         raise UserError("--expert-episodes: need at least 6 (every 6th episode is held out)")
+    for flag in ("max_minutes", "dagger_max_minutes"):
+        if getattr(args, flag) is not None and getattr(args, flag) <= 0:
+            raise UserError(f"--{flag.replace('_', '-')}: expected > 0, got {getattr(args, flag)}")
+    try:
+        device = resolve_device(args.device)
+    except ValueError as exc:
+        raise UserError(f"--device: {str(exc).removeprefix('device: ')}") from None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out: {out} exists and is not a folder")
-    torch.set_num_threads(args.threads)
+    recipe = {k: v for k, v in sorted(vars(args).items()) if not k.startswith("_")}
+    _deterministic(torch, args.threads, args.seed, device)
     scenario = training_scenario(args.n, args.steps)
     out.mkdir(parents=True, exist_ok=True)
     logf = open(out / "train.log", "w")  # one log per training run
@@ -83,28 +104,48 @@ def run(args) -> int:
         if args.quiet:
             print(msg, flush=True)
 
-    if args.max_minutes <= 0 or args.dagger_max_minutes <= 0:
-        raise UserError("--max-minutes / --dagger-max-minutes: expected > 0")
     cfg = DaggerConfig(expert_episodes=args.expert_episodes, iterations=args.iterations,
                        episodes_per_iter=args.episodes_per_iter, seed=args.seed,
                        kick=args.kick)
     cfg = replace(cfg, fit0=replace(cfg.fit0, epochs=args.epochs,
-                                    max_seconds=60.0 * args.max_minutes),
+                                    max_seconds=_seconds(args.max_minutes)),
                   fit_k=replace(cfg.fit_k, epochs=args.dagger_epochs,
-                                max_seconds=60.0 * args.dagger_max_minutes))
-    log(f"crazyflock train --model {args.model} --L {args.L} --aggr {args.aggr} "
-        f"--hidden {args.hidden} --out {out} "
-        f"(N={args.n}, seed={args.seed}, {args.threads} threads)")
+                                max_seconds=_seconds(args.dagger_max_minutes)))
+    log(f"crazyflock train, device {device.type}, recipe {json.dumps(recipe)}")
     data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed,
                           cache=Path(args.data) if args.data else None, log=log, kick=cfg.kick)
     model, meta = train_policy(args.model, args.L, scenario, cfg, data=data, log=log,
                                progress=None if not args.quiet else False, aggr=args.aggr,
-                               hidden=args.hidden)
+                               hidden=args.hidden, device=device.type)
+    meta["recipe"] = recipe
     checkpoint.save(out, model, meta)
     log(f"wrote {out}: validation loss {meta['validation_loss']:.5f}, "
         f"{meta['epochs']} epochs, {meta['train_seconds']:.0f}s")
     if not args.quiet:
         print(f"wrote {out} (validation loss {meta['validation_loss']:.5f}, "
               f"{meta['train_seconds']:.0f}s)")
+    if meta["time_capped_fits"]:
+        print(f"warning: {meta['time_capped_fits']} fits were cut short by --max-minutes / "
+              f"--dagger-max-minutes (recorded in {out / 'metadata.json'})")
     logf.close()
     return 0
+
+
+def _seconds(minutes):
+    return None if minutes is None else 60.0 * minutes
+
+
+def _deterministic(torch, threads: int, seed: int, device) -> None:
+    """Same arguments, same weights: fixed threads, seeded torch/numpy, deterministic kernels."""
+    import os
+    import random
+
+    import numpy as np
+
+    torch.set_num_threads(threads)
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    if device.type == "cuda":   # cuBLAS needs a fixed workspace to be deterministic
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+    torch.use_deterministic_algorithms(True, warn_only=True)

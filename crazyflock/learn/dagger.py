@@ -6,10 +6,14 @@
    beta_k = beta0 * decay^(k-1) through the learner's real information path (DroneStep over the
    emulated radio), label every visited state with the expert, aggregate, refit (warm start).
 Closed-loop success needs step 2: the learner visits states the expert never does.
+
+Reproducible: every random draw (initial swarms, kicks, model init, epoch order) comes from
+`DaggerConfig.seed`, and budgets are epochs, so the same config gives the same weights.
 """
 
 from __future__ import annotations
 
+import copy
 import subprocess
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -20,7 +24,7 @@ import torch
 from crazyflock.learn.controller import TorchController
 from crazyflock.learn.data import Dataset, collect, expert_record, scenario_record
 from crazyflock.learn.models import build
-from crazyflock.learn.train import FitConfig, fit, set_normalization
+from crazyflock.learn.train import FitConfig, fit, resolve_device, set_normalization
 
 
 @dataclass(frozen=True)
@@ -60,30 +64,43 @@ def expert_dataset(scenario, episodes: int, seed: int, cache: Path | None = None
     return data
 
 
-def git_commit() -> str | None:
-    """HEAD, with "+dirty" when crazyflock/ has uncommitted changes (None outside git)."""
-    here = Path(__file__).resolve().parent
+def git_state(folder: Path | None = None) -> dict:
+    """{"commit": HEAD or None, "dirty": uncommitted changes under `folder` (default the
+    crazyflock package) or None when unknown}: the code a model was trained with. Outside a git
+    checkout (an installed wheel, no git binary) both are None, never an error."""
+    folder = Path(folder) if folder is not None else Path(__file__).resolve().parents[1]
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
-                             cwd=here, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", str(here.parent)],
-                               capture_output=True, text=True, cwd=here, timeout=10)
-        head = out.stdout.strip()
-        return (head + ("+dirty" if dirty.stdout.strip() else "")) or None
+        head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
+                              cwd=folder, timeout=10)
+        if head.returncode != 0 or not head.stdout.strip():
+            return dict(commit=None, dirty=None)
+        status = subprocess.run(["git", "status", "--porcelain", "--", "."], capture_output=True,
+                                text=True, cwd=folder, timeout=10)
+        dirty = bool(status.stdout.strip()) if status.returncode == 0 else None
+        return dict(commit=head.stdout.strip(), dirty=dirty)
     except (OSError, subprocess.SubprocessError):
-        return None
+        return dict(commit=None, dirty=None)
+
+
+def git_commit(folder: Path | None = None) -> str | None:
+    """HEAD, with "+dirty" when crazyflock/ has uncommitted changes (None outside git)."""
+    g = git_state(folder)
+    return None if g["commit"] is None else g["commit"] + ("+dirty" if g["dirty"] else "")
 
 
 def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig(),
                  data: Dataset | None = None, log=print, progress: bool | None = None,
-                 aggr: str = "mean", hidden: int = 128):
-    """Train one model end to end. Returns (model, metadata dict for checkpoint.save)."""
+                 aggr: str = "mean", hidden: int = 128, device: str = "cpu"):
+    """Train one model end to end on `device` ("cpu" | "cuda" | "auto"; rollouts run on CPU).
+    Returns (model on CPU, metadata dict for checkpoint.save)."""
     t0 = time.perf_counter()
+    dev = resolve_device(device)
     torch.manual_seed(cfg.seed)
     if data is None:
         data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed, log=log, kick=cfg.kick)
     model = build(kind, L, aggr=aggr, hidden=hidden)
     set_normalization(model, data)
+    model.to(dev)
     name = f"{kind}_l{L}"
     fits = [fit(model, data, replace(cfg.fit0, seed=cfg.seed), desc=f"{name} expert",
                 progress=progress, log=log)]
@@ -92,7 +109,8 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
     dagger = []
     for k in range(1, cfg.iterations + 1):
         beta = cfg.beta(k)
-        ctrl = TorchController.from_model(model, name=name)
+        rollout_model = model if dev.type == "cpu" else copy.deepcopy(model).cpu()
+        ctrl = TorchController.from_model(rollout_model, name=name)
         tk = time.perf_counter()
         new = collect(scenario, cfg.episodes_per_iter, seed=20_000 + 100 * cfg.seed + k,
                       policy=ctrl, beta=beta)
@@ -110,15 +128,23 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
             f"without collision, {data.episodes} episodes, val {rec['best_val']:.5f}, "
             f"{rec['epochs']} epochs")
     seconds = time.perf_counter() - t0
+    model.cpu()
+    capped = sum(f["stop"] == "time cap" for f in fits)
+    if capped:
+        log(f"{name}: WARNING: {capped} of {len(fits)} fits were cut short by the wall-clock "
+            f"safety cap: the weights depend on the machine's speed")
     meta = dict(dt=scenario.dt, rc=scenario.rc, training_scenario=scenario_record(scenario),
                 expert=expert_record(),
                 dataset=dict(episodes=data.episodes, states=data.states,
                              expert_episodes=int((data.source == 0).sum())),
-                epochs=int(sum(f["epochs"] for f in fits)), validation_loss=fits[-1]["best_val"],
+                epochs=int(sum(f["epochs"] for f in fits)),
+                gradient_steps=int(sum(f["gradient_steps"] for f in fits)),
+                time_capped_fits=int(capped), device=dev.type,
+                validation_loss=fits[-1]["best_val"],
                 validation_loss_units="MSE of u / (expert u std per axis)",
                 fits=[{k: v for k, v in f.items() if k != "config"} for f in fits],
                 dagger=dagger, config=asdict(cfg), train_seconds=seconds,
-                torch=torch.__version__, git_commit=git_commit(),
+                torch=torch.__version__, git_commit=git_commit(), git=git_state(),
                 u_scale=model.u_scale.tolist(), seed=cfg.seed,
                 parameters=int(sum(p.numel() for p in model.parameters())))
     return model, meta

@@ -4,6 +4,10 @@ L2 loss on the action (in units of the dataset's action std), Adam, exponential 
 epoch, early stopping on held-out *episodes* (ticks of one episode are too correlated to split),
 the best validation state restored. Each epoch draws every `stride`-th visited tick of every
 training episode with a fresh random phase: epochs stay cheap yet see different ticks.
+
+The budget is epochs (`FitConfig.epochs`), never wall-clock: with the same data, config and seed
+(and a fixed number of torch threads) a fit gives bit-identical weights on CPU. `max_seconds` is
+only an optional safety cap; a fit it cuts short is recorded with stop = "time cap".
 """
 
 from __future__ import annotations
@@ -14,14 +18,17 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
+from tqdm import tqdm
+
 from crazyflock.learn.data import Dataset
 from crazyflock.learn.models import FlockNet
-from crazyflock.progress import Progress
+
+DEVICES = ("auto", "cpu", "cuda")
 
 
 @dataclass(frozen=True)
 class FitConfig:
-    epochs: int = 200          # upper bound; early stopping usually ends sooner
+    epochs: int = 30           # the budget; early stopping may end sooner
     lr: float = 1e-3
     lr_decay: float = 0.97     # per epoch (ExponentialLR gamma)
     batch: int = 32            # swarm-ticks per step (x N robots each)
@@ -30,7 +37,7 @@ class FitConfig:
     val_every: int = 6         # every 6th episode is held out
     patience: int = 8          # epochs without a better validation loss
     min_delta: float = 1e-4    # relative improvement that counts as better
-    max_seconds: float | None = None   # wall-clock budget for this fit
+    max_seconds: float | None = None   # optional wall-clock safety cap (None: none)
     seed: int = 0
 
 
@@ -53,11 +60,23 @@ def set_normalization(model: FlockNet, data: Dataset) -> None:
         model.u_scale.copy_(torch.as_tensor(np.maximum(U.std(0), 1e-3)))
 
 
-def _loss(model, data, e, t, reset_needed=True):
+def resolve_device(device: str = "auto") -> torch.device:
+    """"auto" is cuda when torch sees a GPU, else cpu; "cuda" without one is a ValueError."""
+    if device not in DEVICES:
+        raise ValueError(f"device: expected one of {', '.join(DEVICES)}, got {device!r}")
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device: cuda requested but torch sees no CUDA GPU (use cpu or auto)")
+    return torch.device(device)
+
+
+def _loss(model, data, e, t):
     X, adj, reset, U = data.windows(e, t, model.L)
-    u = model.forward_window(torch.from_numpy(X), torch.from_numpy(adj),
-                             torch.from_numpy(reset) if reset.any() else None)
-    return (((u - torch.from_numpy(U)) / model.u_scale) ** 2).mean()
+    dev = model.u_scale.device
+    u = model.forward_window(torch.from_numpy(X).to(dev), torch.from_numpy(adj).to(dev),
+                             torch.from_numpy(reset).to(dev) if reset.any() else None)
+    return (((u - torch.from_numpy(U).to(dev)) / model.u_scale) ** 2).mean()
 
 
 def evaluate_loss(model, data: Dataset, episodes, stride: int, batch: int = 64) -> float:
@@ -74,7 +93,8 @@ def evaluate_loss(model, data: Dataset, episodes, stride: int, batch: int = 64) 
 
 def fit(model: FlockNet, data: Dataset, cfg: FitConfig = FitConfig(), desc: str = "train",
         progress: bool | None = None, log=None) -> dict:
-    """Fit in place; returns a record (epochs run, best/last losses, seconds, stop reason)."""
+    """Fit in place on the model's device; returns a record (epochs and gradient steps run,
+    best/last losses, seconds, stop reason: "max epochs", "early stopping" or "time cap")."""
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
     train_e, val_e = split(data, cfg.val_every)
@@ -85,8 +105,9 @@ def fit(model: FlockNet, data: Dataset, cfg: FitConfig = FitConfig(), desc: str 
     sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
     best, best_state, bad, stop = float("inf"), None, 0, "max epochs"
     t0 = time.perf_counter()
-    history = []
-    with Progress(cfg.epochs, desc, enabled=progress) as bar:
+    history, steps = [], 0
+    with tqdm(total=cfg.epochs, desc=desc, unit="epoch", disable=None if progress is None
+              else not progress, leave=False) as bar:
         for epoch in range(cfg.epochs):
             model.train()
             e, t = tr.indices(cfg.stride, rng)
@@ -98,6 +119,7 @@ def fit(model: FlockNet, data: Dataset, cfg: FitConfig = FitConfig(), desc: str 
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
+                steps += 1
                 run += float(loss.detach()) * len(idx)
             sched.step()
             model.eval()
@@ -109,7 +131,9 @@ def fit(model: FlockNet, data: Dataset, cfg: FitConfig = FitConfig(), desc: str 
                 best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
             else:
                 bad += 1
-            bar.update(1, loss=train_loss, val=val, best=best)
+            bar.set_postfix(loss=f"{train_loss:.4g}", val=f"{val:.4g}", best=f"{best:.4g}",
+                            refresh=False)
+            bar.update(1)
             if log is not None:
                 log(f"{desc} epoch {epoch + 1}: train {train_loss:.5f} val {val:.5f} "
                     f"lr {sched.get_last_lr()[0]:.2e} {time.perf_counter() - t0:.0f}s")
@@ -117,11 +141,12 @@ def fit(model: FlockNet, data: Dataset, cfg: FitConfig = FitConfig(), desc: str 
                 stop = "early stopping"
                 break
             if cfg.max_seconds is not None and time.perf_counter() - t0 > cfg.max_seconds:
-                stop = "time budget"
+                stop = "time cap"
                 break
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
-    return dict(epochs=len(history), best_val=best, last_train=history[-1][0] if history else None,
+    return dict(epochs=len(history), gradient_steps=steps, best_val=best,
+                last_train=history[-1][0] if history else None,
                 seconds=time.perf_counter() - t0, stop=stop, train_states=int(tr.states),
                 val_episodes=int(len(val_e)), config=asdict(cfg))
