@@ -1,4 +1,4 @@
-"""`crazyflock sim | train | export | sitl | fly` -- one thin dispatcher.
+"""`crazyflock sim | train | export | sitl | fly | analyze` -- one thin dispatcher.
 
 Each sub-command lives in `crazyflock/commands/<name>.py` with two functions:
 `add_arguments(parser)` and `run(args) -> int`. Command modules must import cheaply
@@ -19,6 +19,7 @@ COMMANDS = {
     "export": "export a trained model to ONNX for the ground station",
     "sitl": "serve simulated Crazyflies over UDP for any unmodified cflib client",
     "fly": "fly a flight file on Crazyflies (or on the mock radio with --dry-run)",
+    "analyze": "a flight log's metrics (expert offline), a figure (--plot) and an .rrd replay (--rrd)",
 }
 
 
@@ -41,6 +42,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["fly"]:
+        # first thing: a Ctrl-C while the imports below still run must stop the flight, not be lost
+        from crazyflock.station.operator import OPERATOR
+
+        OPERATOR.install()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -1,30 +1,83 @@
-"""rerun logging of a flight, live (`--rerun`: spawns a viewer) and/or to an .rrd file.
+"""rerun logging of a flight, live (`--rerun`: spawns a viewer) and/or to an .rrd file, laid out for
+flying: every recording carries a blueprint (`flight_blueprint`), so the viewer opens the same way
+every time.
+
+Layout: a large top-down map and a 3-D perspective view side by side, the pilot's time series
+stacked on the right (phase, altitude, horizontal speed, nearest neighbour, obstacle clearance,
+battery, link quality), the event log along the bottom.
 
 Entities (world frame, metres; timelines `flight_time` and `tick`):
   world/arena            the geofence box (static)
-  world/obstacles        obstacle cylinders (static); lost drones appear as world/lost_drones
-  world/leader           the virtual leader
-  world/drones           drone positions, labelled
+  world/obstacles        obstacle posts (static); lost drones appear as world/lost_drones (red)
+  world/starts           each drone's start spot on the floor (static)
+  world/leader_path      the virtual leader's planned path at flight altitude (static)
+  world/leader           the virtual leader (while the policy flies)
+  world/drones           drone positions, labelled in the drone's colour
   world/trails           one line strip per drone (last ~10 s)
-  world/links            comm links: j heard by i this tick (policy's last_heard)
-  world/setpoints        velocity setpoint arrows from each drone
-  drones/{speed,nearest,link_quality,battery}   time series, one line per drone (labelled)
-  events                 flight events as a text log
+  world/links            comm links: j heard by i this tick
+  world/comm_range       a circle of the comm range around each drone (map only; toggle it in
+                         the blueprint panel)
+  world/setpoints        velocity setpoint arrows (vector x SETPOINT_ARROW_S)
+  flight/phase           the flight phase (state timeline)
+  drones/<plot>          one series per drone, then the plot's limit lines (same entity);
+                         drones/<plot>/phase and drones/<plot>/safety: event markers
+  events                 flight events as a text log (phase changes and safety findings too)
+Leader, links, comm range and setpoints are cleared as soon as they stop being logged (the
+policy phases end), so nothing stale stays drawn after landing.
+
+The drone palette is reserved for drones (points, labels, trails, their plot lines); everything
+else is drawn in greys and white (the leader: the white point), limits and danger in red, colours
+no drone gets.
 """
 
 from __future__ import annotations
 
+import colorsys
 from collections import deque
 
 import numpy as np
 
-ENTITIES = ["world/arena", "world/obstacles", "world/leader", "world/drones", "world/trails",
-            "world/links", "world/setpoints", "events"]
-SERIES = ["speed", "nearest", "link_quality", "battery"]
+ENTITIES = ["world/arena", "world/obstacles", "world/starts", "world/leader_path", "world/leader",
+            "world/drones", "world/trails", "world/links", "world/comm_range", "world/setpoints",
+            "flight/phase", "events"]
+SERIES = ["altitude", "speed", "nearest", "clearance", "battery", "link_quality"]
+PHASES = ("preflight", "takeoff", "flock", "hover", "settle", "land", "done")
+POLICY_PHASES = ("flock", "hover", "settle")
+SETPOINT_ARROW_S = 0.5          # an arrow is the setpoint velocity times this (m per 0.5 s)
+
+GREY, DIM, WHITE = (150, 150, 150), (95, 95, 105), (255, 255, 255)
+RED = (255, 60, 60)
+OBSTACLE = (150, 150, 150, 110)   # see-through: the leader flies through a post's centre
+SETPOINT = (225, 225, 225)
+LEADER_PATH = (200, 200, 200, 160)
+LINK = (150, 150, 160, 130)
+RANGE = (150, 150, 170, 110)
+DROPPED = (90, 90, 90)
+COLOR_WORDS = {GREY: "grey", RED: "red"}
+# bright on the dark background, far apart in hue, no red and no grey
+DRONE_COLORS = [(80, 160, 255), (255, 150, 40), (90, 215, 100), (200, 120, 255), (240, 225, 60),
+                (40, 215, 225), (255, 120, 200), (175, 235, 90), (150, 150, 255), (255, 190, 140)]
+PHASE_COLORS = {"preflight": (90, 90, 90), "takeoff": (110, 140, 170), "flock": (70, 160, 110),
+                "hover": (150, 150, 80), "settle": (190, 120, 60), "land": (130, 110, 160),
+                "done": (70, 70, 70)}
+PLOT_WINDOW_S = 10.0            # the plots show this much time up to the time cursor
+# per plot: title (with units); the limit lines are named after it
+PLOTS = {
+    "altitude": "Altitude z (m)",
+    "speed": "Horizontal speed |v_xy| (m/s)",
+    "nearest": "Nearest neighbour (m)",
+    "clearance": "Clearance to obstacle edge (m)",
+    "battery": "Battery (V)",
+    "link_quality": "Link quality (%)",
+}
 
 
 class FlightViz:
-    """Thin wrapper over one rerun RecordingStream. Every call is cheap when disabled."""
+    """Thin wrapper over one rerun RecordingStream. Every call is cheap when disabled.
+
+    The flight calls, in this order: `flight_scene(flight)` (or `static_scene(...)`) once,
+    then per drawn tick `tick(...)`, on each phase change `phase(t, name)`, on each event
+    `event(t, text, level)` (warnings and errors become safety markers), and `close()`."""
 
     def __init__(self, name: str, labels: list[str], *, live: bool = False, save=None,
                  trail_s: float = 10.0, viz_hz: float = 20.0):
@@ -44,92 +97,343 @@ class FlightViz:
         elif save:
             self.rec.save(str(save))
         self.trails = [deque(maxlen=max(2, int(trail_s * viz_hz))) for _ in labels]
-        self.colors = _palette(len(labels))
-        self._named: dict[str, bool] = {}
-        self._last_slow = -np.inf
+        self.colors = palette(len(labels))
+        self.obstacles = np.zeros((0, 3))
+        self.comm_range = None
+        self.limits: dict[str, float] = {}
+        self._styled: set[str] = set()
+        self._drawn: set[str] = set()
+        self._phase: str | None = None
+        self._last_t = 0.0
 
-    def _slow_due(self, t: float) -> bool:
-        if t - self._last_slow >= 0.5:
-            self._last_slow = t
-            return True
-        return False
-
-    def static_scene(self, arena_min, arena_max, obstacles, z_top: float) -> None:
+    # ------------------------------------------------------------------ the scene (static)
+    def static_scene(self, arena_min, arena_max, obstacles, z_top: float, *, starts=None,
+                     leader_path=None, altitude=None, comm_range=None, limits=None) -> None:
+        """Arena, obstacles, start spots, leader path; the limit lines of the plots
+        (`limits`: speed_cap, separation, collision, battery_min, altitude, ceiling) and the
+        blueprint, framed on where the flight happens."""
         rr, rec = self.rr, self.rec
         lo, hi = np.asarray(arena_min, float), np.asarray(arena_max, float)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log("world/arena", rr.Boxes3D(centers=[(lo + hi) / 2], half_sizes=[(hi - lo) / 2],
-                                          colors=[(120, 120, 120)]), static=True)
-        if len(obstacles):
-            o = np.asarray(obstacles)
+                                          colors=[DIM]), static=True)
+        self.obstacles = np.asarray(obstacles, float).reshape(-1, 3)
+        o = self.obstacles
+        if len(o):
             rec.log("world/obstacles", rr.Cylinders3D(
                 lengths=np.full(len(o), z_top), radii=o[:, 2],
-                centers=np.c_[o[:, :2], np.full(len(o), z_top / 2)],
-                colors=[(200, 60, 60)] * len(o)), static=True)
+                centers=np.c_[o[:, :2], np.full(len(o), z_top / 2)], colors=[OBSTACLE] * len(o),
+                fill_mode="solid"), static=True)
+        alt = float(altitude) if altitude is not None else float(z_top)
+        if starts is not None:
+            s = np.asarray(starts, float).reshape(-1, 2)
+            rec.log("world/starts", rr.Points3D(np.c_[s, np.zeros(len(s))], radii=0.03,
+                                                colors=[GREY] * len(s),
+                                                labels=[f"{lab} start" for lab in self.labels],
+                                                show_labels=False), static=True)
+        if leader_path is not None:
+            pts = np.asarray(leader_path, float).reshape(-1, 2)
+            rec.log("world/leader_path", rr.LineStrips3D([np.c_[pts, np.full(len(pts), alt)]],
+                                                         colors=[LEADER_PATH], radii=0.005),
+                    static=True)
+        self.comm_range = None if comm_range is None else float(comm_range)
+        self.limits = {k: float(v) for k, v in (limits or {}).items() if v is not None}
+        region = flight_region(lo, hi, o, starts, leader_path)
+        rec.send_blueprint(flight_blueprint(region, alt, self.limits, len(o) > 0),
+                           make_active=True, make_default=True)
+        rec.log("flight/phase", rr.StateConfiguration(
+            values=list(PHASES), colors=[PHASE_COLORS[p] for p in PHASES]), static=True)
+
+    def flight_scene(self, flight) -> None:
+        """`static_scene` from a validated flight (crazyflock.station.config.Flight)."""
+        spec, s = flight.spec, flight.spec.safety
+        self.static_scene(spec.arena.min, spec.arena.max, flight.obstacles, spec.altitude_m + 0.2,
+                          starts=flight.starts, leader_path=flight.leader.points,
+                          altitude=spec.altitude_m, comm_range=spec.comm.range * flight.frame.scale,
+                          limits={"speed_cap": s.max_speed_mps, "separation": s.min_separation_m,
+                                  "collision": s.collision_distance_m, "battery_min": s.min_battery_v,
+                                  "altitude": spec.altitude_m, "ceiling": spec.arena.max[2]})
+
+    # ------------------------------------------------------------------ time-stamped
+    def _at(self, t: float, k: int | None = None) -> None:
+        self._last_t = float(t)
+        self.rec.set_time("flight_time", duration=float(t))
+        if k is not None:
+            self.rec.set_time("tick", sequence=int(k))
 
     def event(self, t: float, text: str, level: str = "info") -> None:
-        self.rec.set_time("flight_time", duration=float(t))
+        """A line in the event log; warnings and errors also get a safety marker on every plot."""
+        self._at(t)
         lvl = {"info": "INFO", "warning": "WARN", "error": "ERROR"}.get(level, "INFO")
         self.rec.log("events", self.rr.TextLog(text, level=lvl))
+        if lvl != "INFO":
+            self._markers("safety")
 
+    def safety(self, t: float, text: str, level: str = "error") -> None:
+        """A safety finding (drop, geofence, battery, ...): the log and a marker on every plot."""
+        self.event(t, f"SAFETY: {text}", "warning" if level == "warning" else "error")
+
+    def phase(self, t: float, name: str) -> None:
+        """The flight enters phase `name` (one of PHASES): state timeline, log, plot markers;
+        leaving the policy phases clears what only they draw (leader, links, range, setpoints)."""
+        if name == self._phase:
+            return
+        was, self._phase = self._phase, name
+        self._at(t)
+        rr = self.rr
+        self.rec.log("flight/phase", rr.StateChange(state=[name]))
+        self.rec.log("events", rr.TextLog(f"phase: {name}", level="PHASE"))
+        self._markers("phase")
+        if was in POLICY_PHASES and name not in POLICY_PHASES:
+            self.clear_policy_entities(t)
+
+    def clear_policy_entities(self, t: float) -> None:
+        """Clear leader, links, comm range and setpoint arrows (they are valid only while the
+        policy flies)."""
+        self._at(t)
+        for path in ("world/leader", "world/links", "world/comm_range", "world/setpoints"):
+            self._clear(path)
+
+    def _clear(self, path: str) -> None:
+        if path in self._drawn:
+            self.rec.log(path, self.rr.Clear(recursive=False))
+            self._drawn.discard(path)
+
+    def _draw(self, path: str, archetype) -> None:
+        self.rec.log(path, archetype)
+        self._drawn.add(path)
+
+    def _markers(self, kind: str) -> None:
+        """A marker on every plot at the current time (phase: white diamond, safety: red cross)."""
+        rr = self.rr
+        for name in SERIES:
+            path = f"drones/{name}/{kind}"
+            if path not in self._styled:
+                self.rec.log(path, rr.SeriesPoints(
+                    colors=[WHITE if kind == "phase" else RED], names=[kind],
+                    markers=["diamond" if kind == "phase" else "cross"], marker_sizes=[5.0]),
+                    static=True)
+                self._styled.add(path)
+            self.rec.log(path, rr.Scalars([self._marker_y(name)]))
+
+    def _marker_y(self, name: str) -> float:
+        return {"battery": self.limits.get("battery_min", 3.0)}.get(name, 0.0)
+
+    # ------------------------------------------------------------------ one drawn tick
     def tick(self, t: float, k: int, pos, vel, leader=None, links=None, sp_vel=None,
-             lq=None, vbat=None, active=None, lost_obstacles=None) -> None:
-        rr, rec = self.rr, self.rec
-        rec.set_time("flight_time", duration=float(t))
-        rec.set_time("tick", sequence=int(k))
+             lq=None, vbat=None, active=None, lost_obstacles=None, *, phase=None) -> None:
+        """Draw one tick: pos, vel (N, 3) world; leader (3,) or None; links (N, N) bool (i heard
+        j) or None; sp_vel (N, 3) (nan: none sent); lq, vbat (N,); active (N,) bool; lost drones
+        as obstacles (M, 3) [x, y, r]. Whatever is None this tick is cleared."""
+        rr = self.rr
+        if phase is not None:
+            self.phase(t, phase)
+        self._at(t, k)
         pos = np.asarray(pos, float)
+        n = len(pos)
+        act = np.ones(n, bool) if active is None else np.asarray(active, bool)
         ok = np.isfinite(pos).all(1)
-        colors = [c if (active is None or active[i]) else (90, 90, 90)
-                  for i, c in enumerate(self.colors)]
-        rec.log("world/drones", rr.Points3D(np.where(ok[:, None], pos, 0.0), radii=0.05,
-                                            colors=colors, labels=self.labels, show_labels=True))
-        for i in np.flatnonzero(ok):
-            self.trails[i].append(pos[i].copy())
-        rec.log("world/trails", rr.LineStrips3D([np.array(tr) for tr in self.trails if len(tr) > 1]
-                                                or [np.zeros((2, 3))], colors=[
-            c for c, tr in zip(self.colors, self.trails) if len(tr) > 1] or None, radii=0.005))
+        self._draw_drones(pos, ok, act)
         if leader is not None:
-            rec.log("world/leader", rr.Points3D([leader], radii=0.06, colors=[(255, 200, 0)],
-                                                labels=["leader"]))
-        if links is not None:
-            ii, jj = np.nonzero(np.triu(links | links.T, 1))
-            segs = [np.stack([pos[a], pos[b]]) for a, b in zip(ii, jj) if ok[a] and ok[b]]
-            rec.log("world/links", rr.LineStrips3D(segs, colors=[(80, 160, 255)], radii=0.003)
-                    if segs else rr.Clear(recursive=False))
-        if sp_vel is not None:
-            sv = np.asarray(sp_vel, float)
-            m = ok & np.isfinite(sv).all(1)
-            if m.any():
-                rec.log("world/setpoints", rr.Arrows3D(origins=pos[m], vectors=sv[m] * 0.5,
-                                                       colors=[(60, 200, 60)]))
-        speed = np.linalg.norm(np.asarray(vel, float)[:, :2], axis=1)
-        d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
-        np.fill_diagonal(d, np.inf)
-        nearest = np.min(np.where(np.isfinite(d), d, np.inf), axis=1)
-        series = {"speed": speed, "nearest": np.where(np.isfinite(nearest), nearest, np.nan)}
-        if self._slow_due(t):  # battery and link quality change slowly: 2 Hz
-            if lq is not None:
-                series["link_quality"] = np.asarray(lq, float)
-            if vbat is not None:
-                series["battery"] = np.asarray(vbat, float)
-        for name, vals in series.items():  # one entity per metric, one line per drone
-            if not self._named.get(name):
-                rec.log(f"drones/{name}", rr.SeriesLines(names=self.labels, colors=self.colors),
-                        static=True)
-                self._named[name] = True
-            rec.log(f"drones/{name}", rr.Scalars(vals))
+            self._draw("world/leader", rr.Points3D([leader], radii=0.06, colors=[WHITE],
+                                                   labels=["leader"], show_labels=True))
+        else:
+            self._clear("world/leader")
+        self._draw_links(pos, ok & act, links)
+        sv = None if sp_vel is None else np.asarray(sp_vel, float)
+        m = ok & act & (np.isfinite(sv).all(1) if sv is not None else False)
+        if m.any():
+            self._draw("world/setpoints", rr.Arrows3D(origins=pos[m],
+                                                      vectors=sv[m] * SETPOINT_ARROW_S,
+                                                      colors=[SETPOINT], radii=0.006))
+        else:
+            self._clear("world/setpoints")
         if lost_obstacles is not None and len(lost_obstacles):
             lo = np.asarray(lost_obstacles)
-            rec.log("world/lost_drones", rr.Cylinders3D(
+            self._draw("world/lost_drones", rr.Cylinders3D(
                 lengths=np.full(len(lo), 0.3), radii=lo[:, 2],
-                centers=np.c_[lo[:, :2], np.full(len(lo), 0.15)],
-                colors=[(255, 120, 0)] * len(lo)))
+                centers=np.c_[lo[:, :2], np.full(len(lo), 0.15)], colors=[RED] * len(lo)))
+        obst = self.obstacles if lost_obstacles is None or not len(lost_obstacles) else \
+            np.vstack([self.obstacles, np.asarray(lost_obstacles, float).reshape(-1, 3)])
+        self._plots(pilot_series(pos, vel, ok & act, obst, lq, vbat))
+
+    def _draw_drones(self, pos, ok, act) -> None:
+        rr = self.rr
+        idx = np.flatnonzero(ok)
+        colors = [self.colors[i] if act[i] else DROPPED for i in idx]
+        labels = [self.labels[i] if act[i] else f"{self.labels[i]} (dropped)" for i in idx]
+        self._draw("world/drones", rr.Points3D(pos[idx], radii=0.04, colors=colors, labels=labels,
+                                               show_labels=True))
+        for i in idx:
+            self.trails[i].append(pos[i].copy())
+        keep = [i for i, tr in enumerate(self.trails) if len(tr) > 1]
+        if keep:
+            self._draw("world/trails", rr.LineStrips3D([np.array(self.trails[i]) for i in keep],
+                                                       colors=[self.colors[i] for i in keep],
+                                                       radii=0.004))
+
+    def _draw_links(self, pos, ok, links) -> None:
+        rr = self.rr
+        if links is None:
+            self._clear("world/links")
+            self._clear("world/comm_range")
+            return
+        lk = np.asarray(links, bool)
+        ii, jj = np.nonzero(np.triu(lk | lk.T, 1) & ok[:, None] & ok[None, :])
+        if len(ii):
+            self._draw("world/links", rr.LineStrips3D(np.stack([pos[ii], pos[jj]], axis=1),
+                                                      colors=[LINK], radii=0.003))
+        else:
+            self._clear("world/links")
+        if self.comm_range:
+            self._draw("world/comm_range", rr.LineStrips3D(
+                circles(pos[ok], self.comm_range), colors=[RANGE], radii=0.002))
+
+    def _plots(self, series: dict) -> None:
+        """One entity per plot: a line per drone, then the plot's limit lines."""
+        rr = self.rr
+        for name, vals in series.items():
+            lines = limit_lines(name, self.limits)
+            path = f"drones/{name}"
+            if path not in self._styled:
+                self.rec.log(path, rr.SeriesLines(
+                    names=self.labels + [lab for lab, _, _ in lines],
+                    colors=self.colors + [c for _, _, c in lines],
+                    widths=[1.5] * len(self.labels) + [2.5] * len(lines)), static=True)
+                self._styled.add(path)
+            self.rec.log(path, rr.Scalars(np.r_[vals, [v for _, v, _ in lines]]))
 
     def close(self) -> None:
         try:
+            if self._phase is not None and self._phase != "done":
+                self.phase(self._last_t, "done")
             self.rec.flush()
             self.rec.disconnect()
         except Exception:  # noqa: BLE001 -- the viewer may be gone
             pass
+
+
+def pilot_series(pos, vel, ok, obstacles, lq=None, vbat=None) -> dict[str, np.ndarray]:
+    """Per drone (nan where unknown): altitude, horizontal speed, nearest other drone among `ok`,
+    clearance to the nearest obstacle's edge (only with obstacles), battery, link quality."""
+    pos, vel = np.asarray(pos, float), np.asarray(vel, float)
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+    d = np.where(ok[:, None] & ok[None, :] & ~np.eye(len(pos), dtype=bool), d, np.inf)
+    nearest = d.min(axis=1) if len(pos) else d
+    out = {"altitude": np.where(ok, pos[:, 2], np.nan),
+           "speed": np.where(ok, np.linalg.norm(vel[:, :2], axis=1), np.nan),
+           "nearest": np.where(ok & np.isfinite(nearest), nearest, np.nan)}
+    o = np.asarray(obstacles, float).reshape(-1, 3)
+    if len(o):
+        c = np.linalg.norm(pos[:, None, :2] - o[None, :, :2], axis=-1) - o[None, :, 2]
+        out["clearance"] = np.where(ok, c.min(axis=1), np.nan)
+    if vbat is not None:
+        out["battery"] = np.asarray(vbat, float)
+    if lq is not None:
+        out["link_quality"] = np.asarray(lq, float)
+    return out
+
+
+def limit_lines(plot: str, limits: dict) -> list[tuple[str, float, tuple]]:
+    """(legend name with its value and unit, value, colour) of each limit line on `plot`."""
+    g = limits.get
+    spec = {"altitude": [("target", "altitude", "m", GREY), ("geofence top", "ceiling", "m", RED)],
+            "speed": [("cap", "speed_cap", "m/s", RED)],
+            "nearest": [("separation", "separation", "m", GREY), ("collision", "collision", "m", RED)],
+            "clearance": [("contact", None, "m", RED)],
+            "battery": [("minimum", "battery_min", "V", RED)]}.get(plot, [])
+    out = []
+    for name, key, unit, color in spec:
+        v = 0.0 if key is None else g(key)
+        if v is not None:
+            out.append((f"{name} {v:g} {unit}", float(v), color))
+    return out
+
+
+def circles(centres, r: float, segments: int = 48) -> np.ndarray:
+    """(M, segments + 1, 3) closed circles of radius r in the horizontal plane of each centre."""
+    a = np.linspace(0.0, 2.0 * np.pi, segments + 1)
+    ring = np.c_[np.cos(a), np.sin(a), np.zeros_like(a)] * r
+    return np.asarray(centres, float).reshape(-1, 1, 3) + ring[None]
+
+
+def flight_region(lo, hi, obstacles, starts=None, leader_path=None, margin: float = 0.6):
+    """(min xy, max xy) of where the flight happens (starts, leader path, obstacles, plus a
+    margin), inside the arena: what the cameras frame (not the whole geofence)."""
+    pts = [np.asarray(p, float).reshape(-1, 2) for p in (starts, leader_path) if p is not None]
+    o = np.asarray(obstacles, float).reshape(-1, 3)
+    if len(o):
+        pts += [o[:, :2] - o[:, 2:3], o[:, :2] + o[:, 2:3]]
+    if not pts:
+        return np.asarray(lo[:2], float), np.asarray(hi[:2], float)
+    p = np.vstack(pts)
+    return np.maximum(p.min(0) - margin, lo[:2]), np.minimum(p.max(0) + margin, hi[:2])
+
+
+def flight_blueprint(region, altitude: float, limits: dict, obstacles: bool = True):
+    """The pilot's layout: map | 3-D view, the event log below them; the plots stacked on the
+    right, full height."""
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+    (x0, y0), (x1, y1) = region
+    cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+    span = max(x1 - x0, y1 - y0)
+    info = rrb.SpatialInformation(target_frame="tf#/world", show_axes=True,
+                                  axes=rr.ViewCoordinates.RIGHT_HAND_Z_UP)
+    grid = rrb.LineGrid3D(visible=True, spacing=0.5, color=[120, 120, 120, 90])
+    arrows = f"setpoint arrows: velocity x {SETPOINT_ARROW_S:g} s"
+    top = rrb.Spatial3DView(
+        name=f"Map, top-down (grid 0.5 m; {arrows}; comm range circles)", origin="/world",
+        contents=["/world/**"], line_grid=grid, spatial_information=info,
+        eye_controls=rrb.EyeControls3D(position=(cx, cy - 1e-3 * span, 0.9 * span + altitude),
+                                       look_target=(cx, cy, 0.0), eye_up=(0.0, 1.0, 0.0)))
+    persp = rrb.Spatial3DView(
+        name=f"3-D view ({arrows})", origin="/world",
+        contents=["/world/**", "- /world/comm_range"], line_grid=grid, spatial_information=info,
+        eye_controls=rrb.EyeControls3D(position=(x0 - 0.2 * span, y0 - 0.7 * span, 0.75 * span),
+                                       look_target=(cx, cy, altitude / 2), eye_up=(0.0, 0.0, 1.0)))
+    window = rrb.VisibleTimeRange("flight_time",
+                                  start=rrb.TimeRangeBoundary.cursor_relative(seconds=-PLOT_WINDOW_S),
+                                  end=rrb.TimeRangeBoundary.cursor_relative())
+    plots = [rrb.StateTimelineView(name=f"Flight phase (last {PLOT_WINDOW_S:g} s)",
+                                   origin="/flight/phase", time_ranges=window)]
+    for name in SERIES:
+        if name == "clearance" and not obstacles:
+            continue
+        plots.append(rrb.TimeSeriesView(name=plot_title(name, limits), origin=f"/drones/{name}",
+                                        axis_y=_axis(name, limits), time_ranges=window,
+                                        plot_legend=rrb.PlotLegend(visible=False)))
+    log = rrb.TextLogView(name="Flight events (phases, safety findings)", origin="/events",
+                          columns=rrb.TextLogColumns(text_log_columns=[
+                              rrb.encodings.TextLogColumn("LogLevel"),
+                              rrb.encodings.TextLogColumn("Body")]))
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(rrb.Horizontal(top, persp, column_shares=[0.58, 0.42]), log,
+                         row_shares=[0.78, 0.22]),
+            rrb.Vertical(*plots, row_shares=[0.7] + [1.0] * (len(plots) - 1)),
+            column_shares=[0.68, 0.32]),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="flight_time"),
+        auto_layout=False, auto_views=False)
+
+
+def plot_title(name: str, limits: dict) -> str:
+    """A plot's view name: quantity, unit and its limit lines, e.g. 'Horizontal speed |v_xy|
+    (m/s); red: cap 0.8 m/s'."""
+    lines = limit_lines(name, limits)
+    return PLOTS[name] + ("; " + ", ".join(f"{COLOR_WORDS[c]}: {n.rsplit(' ', 1)[0]}"
+                                           for n, _, c in lines) if lines else "")
+
+
+def _axis(name: str, limits: dict):
+    """A fixed y range where one reads well (None: rerun's own)."""
+    import rerun.blueprint as rrb
+
+    ranges = {"altitude": (0.0, limits.get("ceiling", 1.6) + 0.1), "link_quality": (0.0, 105.0),
+              "battery": (limits.get("battery_min", 3.2) - 0.2, 4.3)}
+    return rrb.ScalarAxis(range=ranges[name]) if name in ranges else None
 
 
 def _viewer_on_path() -> None:
@@ -144,10 +448,17 @@ def _viewer_on_path() -> None:
         os.environ["PATH"] = here + os.pathsep + os.environ.get("PATH", "")
 
 
-def _palette(n: int) -> list[tuple[int, int, int]]:
-    base = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
-            (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
-    return [base[i % len(base)] for i in range(n)]
+def palette(n: int) -> list[tuple[int, int, int]]:
+    """n drone colours that read on the viewer's dark background: DRONE_COLORS, then hues spread
+    over the wheel without red (limits, danger), in two brightness levels. No greys (scenery)."""
+    out = list(DRONE_COLORS[:n])
+    extra = n - len(out)
+    for i in range(extra):
+        h = (25.0 + 310.0 * (i + 0.5) / extra) / 360.0     # skip red, 335..25 degrees
+        s, v = (0.5, 1.0) if i % 2 == 0 else (0.8, 0.8)
+        r, g, b = colorsys.hsv_to_rgb(h, s, v)
+        out.append((int(r * 255), int(g * 255), int(b * 255)))
+    return out
 
 
 def rrd_entities(path) -> set[str]:
