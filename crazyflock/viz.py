@@ -359,13 +359,14 @@ def circles(centres, r: float, segments: int = 48) -> np.ndarray:
 
 def flight_region(lo, hi, obstacles, starts=None, leader_path=None, margin: float = 0.6):
     """(min xy, max xy) of where the flight happens (starts, leader path, obstacles, plus a
-    margin), inside the arena: what the cameras frame (not the whole geofence)."""
+    margin), inside the arena: what the cameras frame (not the whole geofence). Without starts
+    and leader path: the arena."""
     pts = [np.asarray(p, float).reshape(-1, 2) for p in (starts, leader_path) if p is not None]
+    if not pts:
+        return np.asarray(lo[:2], float), np.asarray(hi[:2], float)
     o = np.asarray(obstacles, float).reshape(-1, 3)
     if len(o):
         pts += [o[:, :2] - o[:, 2:3], o[:, :2] + o[:, 2:3]]
-    if not pts:
-        return np.asarray(lo[:2], float), np.asarray(hi[:2], float)
     p = np.vstack(pts)
     return np.maximum(p.min(0) - margin, lo[:2]), np.minimum(p.max(0) + margin, hi[:2])
 

@@ -9,8 +9,9 @@ the time cursor to SECONDS (default: the middle of the flock phase), and saves t
 a Vulkan driver; on Debian, Mesa's software one: `apt-get install -y mesa-vulkan-drivers`.
 
 The .rrd shown is the flight's own LOGDIR/flight.rrd when the flight recorded its phases
-(flight/phase), else `crazyflock analyze --rrd`'s replay of the log (same layout, drawn from
-ticks.csv); the script says which. PNGs are reduced to a 256-colour palette to stay small.
+(flight/phase state changes), else `crazyflock analyze --rrd`'s replay of the log (same layout,
+drawn from ticks.csv, the flight file and summary.json); the script says which. PNGs are
+reduced to a 256-colour palette to stay small.
 """
 
 from __future__ import annotations
@@ -45,7 +46,7 @@ def main(argv=None) -> int:
     at = args.at if args.at is not None else mid_flock(log / "ticks.csv")
     raw = tmp / "viewer.png"
     viewer_screenshot(rrd, at, raw, args.size)
-    shot = shrink(raw, out / f"viz_{name}_t{at:.0f}s.png")
+    shot = shrink(raw, out / f"viz_{name}.png")
     print(f"viewer: {shot} ({shot.stat().st_size // 1024} KB), {what} at flight_time {at:.1f} s")
     fig = tmp / "analyze.png"
     subprocess.run([str(BIN / "crazyflock"), "analyze", str(log), "--plot", str(fig)], check=True)
@@ -68,15 +69,21 @@ def fly_dry_run(log: Path) -> Path:
 
 
 def rrd_to_show(log: Path, tmp: Path) -> tuple[Path, str]:
-    from crazyflock.viz import rrd_entities
-
     own = log / "flight.rrd"
-    if own.is_file() and "/flight/phase" in rrd_entities(own):
+    if own.is_file() and _has_phases(own):
         return own, f"the flight's own recording {own}"
     replay = tmp / "replay.rrd"
     subprocess.run([str(BIN / "crazyflock"), "analyze", str(log), "--rrd", str(replay)], check=True,
                    stdout=subprocess.DEVNULL)
     return replay, f"crazyflock analyze --rrd replay of {log}"
+
+
+def _has_phases(rrd: Path) -> bool:
+    """Did the flight log its phases (viz.phase / tick(phase=)) into the recording?"""
+    from rerun.chunk import RrdReader
+
+    return any(c.entity_path == "/flight/phase" and "StateChange:state" in c.to_record_batch().schema.names
+               for c in RrdReader(str(rrd)).stream())
 
 
 def mid_flock(ticks_csv: Path) -> float:
