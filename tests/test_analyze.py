@@ -39,8 +39,10 @@ SPEC = {
 PHASES = [("takeoff", 10), ("flock", 100), ("hover", 30), ("land", 10)]
 
 
-def write_log(d: Path, offset=(0.0, 0.0), leader_columns=True) -> Path:
-    """A flight log of SPEC: the drones fly the expert's u + offset (policy frame) at 100 Hz."""
+def write_log(d: Path, offset=(0.0, 0.0), leader_columns=True, drop_at=None) -> Path:
+    """A flight log of SPEC: the drones fly the expert's u + offset (policy frame) at 100 Hz.
+    drop_at: from this tick on cf03 is dropped where it is; the others' expert counts it as a post
+    of radius safety.min_separation_m (the flight loop's rule)."""
     d.mkdir(parents=True, exist_ok=True)
     (d / "flight.yaml").write_text(yaml.safe_dump(SPEC))
     fm, n, dt = FrameMap((0.0, 0.0), SCALE), 3, 0.01
@@ -52,10 +54,16 @@ def write_log(d: Path, offset=(0.0, 0.0), leader_columns=True) -> Path:
     k, t, t_flock, hold = 0, 5.0, None, None
     link = SimpleNamespace(packets_sent=np.zeros(n), packets_received=np.zeros(n),
                            state_missed=np.zeros(n))
+    active, obst_now = np.ones(n, bool), obst
     for phase, ticks in PHASES:
         for _ in range(ticks):
             lead = None
             u = np.zeros((n, 2))
+            if k == drop_at:
+                active[2] = False
+                v[2] = 0.0
+                lost = [*fm.pos_to_world(p[2]), SPEC["safety"]["min_separation_m"]]
+                obst_now = fm.obstacles_to_policy([[0.3, 1.0, 0.2], lost])
             if phase == "flock":
                 t_flock = t if t_flock is None else t_flock
                 pr, vr = leader.state(t - t_flock)
@@ -64,14 +72,14 @@ def write_log(d: Path, offset=(0.0, 0.0), leader_columns=True) -> Path:
                 pr, vr = hold, np.zeros(2)
             if phase in ("flock", "hover"):
                 lead = (pr, vr)
-                u = expert_action(p, v, fm.pos_to_policy(pr), fm.vec_to_policy(vr), obst,
-                                  backend="numpy") + np.asarray(offset)
+                u[active] = expert_action(p[active], v[active], fm.pos_to_policy(pr), fm.vec_to_policy(vr),
+                                          obst_now, backend="numpy") + np.asarray(offset)
             pw, vw = fm.pos_to_world(p), fm.vec_to_world(v)
             snap = SimpleNamespace(pos=np.c_[pw, np.full(n, 0.6)], vel=np.c_[vw, np.zeros(n)],
                                    age=np.zeros(n), lq=np.full(n, 100.0), vbat=np.full(n, 4.0),
                                    var=np.zeros(n))
             log.tick(t, k, phase, [f"cf0{i}" for i in (1, 2, 3)], [x["uri"] for x in SPEC["drones"]],
-                     np.ones(n, bool), snap, np.full((n, 3), np.nan), np.c_[vw, np.zeros(n)], u,
+                     active.copy(), snap, np.full((n, 3), np.nan), np.c_[vw, np.zeros(n)], u,
                      np.zeros(n, int), link, leader=lead if leader_columns else None)
             v = v + np.clip(u, -10, 10) * dt
             p = p + v * dt
@@ -107,6 +115,23 @@ def test_mae_is_the_offset_from_the_expert(tmp_path, capsys):
     table = json.loads(out)
     assert table["flock"]["mae"] == pytest.approx(0.5, abs=2e-3)
     assert table["policy"]["mae"] == pytest.approx(0.5, abs=2e-3)
+
+
+def test_a_dropped_drone_leaves_the_metrics_and_becomes_a_post(tmp_path, capsys):
+    """cf03 drops at tick 60 (flock): the others' expert treats its last position as a post, so
+    MAE stays ~0 only if analyze rebuilds that post; tau counts the two active drones only."""
+    log = write_log(tmp_path / "log", drop_at=60)
+    table = json.loads(analyze(capsys, log, "--json")[1])
+    assert table["flock"]["mae"] < 5e-3 and table["hover"]["mae"] < 5e-3   # without the post: 1.5
+    with open(log / "ticks.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["phase"] == "flock"]
+    p = np.array([[float(r["x"]), float(r["y"])] for r in rows]).reshape(-1, 3, 2) / SCALE
+    act = np.array([r["active"] == "1" for r in rows]).reshape(-1, 3)
+    lead = np.array([[float(r["leader_x"]), float(r["leader_y"])] for r in rows[::3]]) / SCALE
+    d = np.linalg.norm(p - lead[:, None], axis=-1)
+    tau = np.mean([d[k, act[k]].mean() for k in range(len(d))])
+    assert act[:50].all() and not act[60:, 2].any()
+    assert table["flock"]["tau"] == pytest.approx(tau, rel=1e-9)
 
 
 def test_tau_and_dmin_are_computed_from_the_logged_states(tmp_path, capsys):

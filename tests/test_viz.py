@@ -207,13 +207,14 @@ def test_static_scene_without_the_flight_still_sends_the_layout(tmp_path):
 def test_dry_run_rrd_has_the_layout_the_flight_and_nothing_stale(tmp_path):
     """A dry run (test policy, short flight) through `crazyflock fly`: its flight.rrd holds the
     blueprint, the drones where ticks.csv has them, and no leader / links / setpoints after the
-    landing begins; `crazyflock analyze` on the same log prints the metrics and draws it."""
+    landing begins; `crazyflock analyze` on the same log draws it and its offline metrics match
+    the loop's own (summary.json) on the flock phase."""
     from test_fly import env, fly, linear_policy, rows as csv_rows, test_flight
 
     model = linear_policy(tmp_path / "linear.onnx")
     path = test_flight(tmp_path, model, name="vizcheck", hover_s=0.5)
     log = tmp_path / "log"
-    r = fly([path, "--dry-run", "--log-dir", log], tmp_path / "toc")
+    r = fly([path, "--dry-run", "--log-dir", log], tmp_path / "toc")   # test_fly's way (lockstep)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     rrd = log / "flight.rrd"
     assert sum(c == "TimeSeries" for c, _ in blueprint_views(rrd).values()) == 6
@@ -241,3 +242,8 @@ def test_dry_run_rrd_has_the_layout_the_flight_and_nothing_stale(tmp_path):
     table = json.loads(a.stdout.splitlines()[0])
     assert table["flock"]["completion"] is True and table["flock"]["mae"] > 0
     assert Path(png).stat().st_size > 10_000
+    # the offline expert on the logged states agrees with the flight loop's own figures
+    loop = json.loads((log / "summary.json").read_text())["metrics"]
+    for key in ("mae", "v", "tau", "dmin"):
+        if loop.get(key) is not None:
+            assert table["flock"][key] == pytest.approx(loop[key], rel=2e-3, abs=1e-4), key
