@@ -182,10 +182,10 @@ def test_param_set_get_roundtrip_and_access(radio):
         cf = scf.cf
         scf.wait_for_params()
         got = threading.Event()
-        cf.param.add_update_callback(group="posCtlPid", name="xyVelMax", cb=lambda n, v: got.set())
-        cf.param.set_value("posCtlPid.xyVelMax", 0.7)
+        cf.param.add_update_callback(group="posCtlPid", name="xVelMax", cb=lambda n, v: got.set())
+        cf.param.set_value("posCtlPid.xVelMax", 0.7)
         assert got.wait(1.0)
-        assert float(cf.param.get_value("posCtlPid.xyVelMax")) == pytest.approx(0.7)
+        assert float(cf.param.get_value("posCtlPid.xVelMax")) == pytest.approx(0.7)
         cf.param.set_value("led.bitmask", 5)
         time.sleep(0.1)
         assert cf.param.get_value("led.bitmask") == "5"
@@ -197,7 +197,7 @@ def test_param_set_get_roundtrip_and_access(radio):
     # the value lives in the drone, not in the client: a new connection reads it back
     with SyncCrazyflie(u) as scf:
         scf.wait_for_params()
-        assert float(scf.cf.param.get_value("posCtlPid.xyVelMax")) == pytest.approx(0.7)
+        assert float(scf.cf.param.get_value("posCtlPid.xVelMax")) == pytest.approx(0.7)
 
 
 def test_reset_estimator_returns_and_variance_settles(radio):

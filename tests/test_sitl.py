@@ -41,9 +41,9 @@ CLIENT = textwrap.dedent("""
         scf.wait_for_params()
         out['start'], stamps = position(scf)
         out['period_ms'] = sorted(b - a for a, b in zip(stamps, stamps[1:]))[9]
-        cf.param.set_value('posCtlPid.xyVelMax', '0.8')
+        cf.param.set_value('posCtlPid.xVelMax', '0.8')
         time.sleep(0.2)
-        out['param'] = float(cf.param.get_value('posCtlPid.xyVelMax'))
+        out['param'] = float(cf.param.get_value('posCtlPid.xVelMax'))
         cf.supervisor.send_arming_request(True)
         time.sleep(0.2)
         out['armed'] = cf.supervisor.is_armed

@@ -17,6 +17,7 @@ import struct
 
 import numpy as np
 
+from crazyflock.radio import console as C
 from crazyflock.radio import toc as T
 from crazyflock.radio.physics import G, HL_FLYING, HL_LANDING
 
@@ -52,12 +53,19 @@ class _Block:
 class Firmware:
     """One drone's services. Called with the radio lock held."""
 
-    def __init__(self, sim, i: int, boot_t: float, address: int):
+    def __init__(self, sim, i: int, boot_t: float, address: int, store: dict | None = None):
         self.sim, self.i, self.boot_t = sim, i, boot_t
         self.params = [p.default for p in T.PARAM_TOC]
         for k, word in zip(("cpu.id0", "cpu.id1", "cpu.id2"),
                            (0x4B4F4C46, 0x4D4F434B, address & 0xFFFFFFFF)):
             self.params[T.PARAM_INDEX[k]] = word
+        # persistent params ("EEPROM"): the dict lives on the radio's drone record, so it outlives
+        # this object (a reboot builds a new Firmware); at boot stored values are applied, as
+        # paramLogicStorageInit does
+        self.store = {} if store is None else store
+        for full, value in self.store.items():
+            self._set_param(T.PARAM_INDEX[full], value, boot_t)
+        self.boot_log_sent = False
         self.blocks: dict[int, _Block] = {}
         self.group_mask = 0
         self.thrust_unlocked = False
@@ -74,6 +82,9 @@ class Firmware:
     # --------------------------------------------------------------- dispatch
     def handle(self, hdr: int, data: bytes, t: float) -> None:
         port, ch = (hdr >> 4) & 0x0F, hdr & 0x03
+        if not self.boot_log_sent:        # the console buffer filled at power-up reaches the first client
+            self.boot_log_sent = True
+            self._boot_log()
         try:
             if port == P_GENERIC:
                 self._generic(ch, data, t)
@@ -97,6 +108,23 @@ class Firmware:
                 self._loc(ch, data, t)
         except (struct.error, IndexError) as exc:   # malformed packet: firmware drops it
             log.debug("drone %d: dropped malformed packet port %d ch %d: %s", self.i, port, ch, exc)
+
+    # ---------------------------------------------------------------- console
+    def console(self, text: str) -> None:
+        """Print on the console (CRTP port 0, channel 0), as DEBUG_PRINT does."""
+        for pk in C.packets(text):
+            self.emit(P_CONSOLE, 0, pk)
+
+    def _boot_log(self):
+        p = self.params
+        ids = tuple(int(p[T.PARAM_INDEX[f"cpu.id{k}"]]) for k in range(3))
+        decks = [d.name for d in T.PARAM_TOC if d.group == "deck" and p[T.PARAM_INDEX[d.full]]]
+        est = {1: "Complementary (1)", 2: "Kalman (2)"}.get(int(p[T.PARAM_INDEX["stabilizer.estimator"]]),
+                                                            "Kalman (2)")
+        ctrl = {1: "PID (1)", 2: "Mellinger (2)", 3: "INDI (3)", 4: "Brescianini (4)", 5: "Lee (5)"}.get(
+            int(p[T.PARAM_INDEX["stabilizer.controller"]]), "PID (1)")
+        self.console(C.boot_log(ids, int(p[T.PARAM_INDEX["cpu.flash"]]), FIRMWARE_VERSION.decode(),
+                                (T.FIRMWARE_COMMIT or "unknown")[:12], decks, est, ctrl))
 
     # ------------------------------------------------------------ link/platform
     def _link(self, ch, data):
@@ -284,28 +312,37 @@ class Firmware:
             self._set_param(idx, value, t)
             self.emit(P_PARAM, 3, bytes([0]) + name_bytes + bytes([0]))
             self.emit(P_PARAM, 3, struct.pack("<BH", 1, idx) + self._param_bytes(idx))
-        elif cmd in (2, 7, 6, 8, 3, 4, 5):
+        elif cmd in (2, 3, 4, 5, 6, 7, 8):
             idx = data[1] | (data[2] << 8)
-            ok = idx < len(T.PARAM_TOC)
-            if cmd == 7:                   # extended type v2: none are persistent here
-                self.emit(P_PARAM, 3, bytes([7, data[1], data[2], 0, 0]) if ok
-                          else bytes([7, data[1], data[2], errno.ENOENT]))
-            elif cmd == 2:
-                self.emit(P_PARAM, 3, bytes([2, data[1], data[2], 0]))
-            elif cmd == 8:                 # default value v2
-                if ok:
-                    p = T.PARAM_TOC[idx]
-                    self.emit(P_PARAM, 3, bytes([8, data[1], data[2], 0])
-                              + T.pack_value(T.PARAM_TYPES[p.ctype][1], p.default))
-                else:
-                    self.emit(P_PARAM, 3, bytes([8, data[1], data[2], errno.ENOENT]))
-            elif cmd == 6:
-                if ok:
-                    p = T.PARAM_TOC[idx]
-                    self.emit(P_PARAM, 3, bytes([6, data[1], data[2]])
-                              + T.pack_value(T.PARAM_TYPES[p.ctype][1], p.default))
-            else:                          # persistent store / state / clear: no EEPROM here
-                self.emit(P_PARAM, 3, bytes([cmd, data[1], data[2], errno.ENOENT]))
+            head = bytes([cmd, data[1], data[2]])
+            if idx >= len(T.PARAM_TOC):
+                return self.emit(P_PARAM, 3, head + bytes([errno.ENOENT]))
+            self.emit(P_PARAM, 3, head + self._param_misc_reply(cmd, idx))
+
+    def _param_misc_reply(self, cmd, idx) -> bytes:
+        """param_logic.c's answers after [cmd, id16] for an existing parameter."""
+        p = T.PARAM_TOC[idx]
+        fmt = T.PARAM_TYPES[p.ctype][1]
+        default = T.pack_value(fmt, p.default)
+        if cmd == 7:                       # extended type v2: [0, type] or ENOENT when not extended
+            return bytes([0, T.EXTENDED_PERSISTENT]) if p.persistent else bytes([errno.ENOENT])
+        if cmd == 2:                       # extended type v1: the type byte itself
+            return bytes([T.EXTENDED_PERSISTENT if p.persistent else 0])
+        if cmd == 8:                       # default value v2: read-only params have none
+            return bytes([errno.ENOENT]) if p.ro else bytes([0]) + default
+        if cmd == 6:                       # default value v1 (2 = PARAM_NOT_FOUND)
+            return bytes([2]) if p.ro else default
+        if cmd == 3:                       # store the current value, persistent params only
+            if not p.persistent:
+                return bytes([errno.ENOENT])
+            self.store[p.full] = self.params[idx]
+            return bytes([0])
+        if cmd == 5:                       # clear: ENOENT when nothing was stored (storageDelete)
+            return bytes([0 if self.store.pop(p.full, None) is not None else errno.ENOENT])
+        # 4, state: [stored?, default, stored value]
+        if p.full in self.store:
+            return bytes([1]) + default + T.pack_value(fmt, self.store[p.full])
+        return bytes([0]) + default
 
     def set_param(self, full: str, value, t):
         self._set_param(T.PARAM_INDEX[full], value, t)
@@ -329,8 +366,9 @@ class Firmware:
                                 + self.params[T.PARAM_INDEX["posCtlPid.yKp"]])
         elif name == "posCtlPid.zKp":
             f.kp_z[i] = value
-        elif name == "posCtlPid.xyVelMax":
-            f.vmax_xy[i] = max(value, 0.0)
+        elif name in ("posCtlPid.xVelMax", "posCtlPid.yVelMax"):
+            f.vmax_xy[i] = max(min(self.params[T.PARAM_INDEX["posCtlPid.xVelMax"]],
+                                   self.params[T.PARAM_INDEX["posCtlPid.yVelMax"]]), 0.0)
         elif name == "posCtlPid.zVelMax":
             f.vmax_z[i] = max(value, 0.0)
         elif name in ("posCtlPid.rLimit", "posCtlPid.pLimit"):
@@ -343,8 +381,6 @@ class Firmware:
             f.kv_xy[i] = G * math.radians(max(kp, 0.0))
         elif name == "velCtlPid.vzKp":
             f.kv_z[i] = 5.0 * max(value, 0.0) / 25.0
-        elif name == "system.forceArm" and value:
-            self._arm(True)
 
     # ------------------------------------------------------------ commanders
     def _generic(self, ch, data, t):
@@ -480,9 +516,13 @@ class Firmware:
         f, i = self.f, self.i
         if do_arm:
             ok = not f.locked[i] and not f.crashed[i]
+            if ok and not f.armed[i]:
+                self.console(C.READY_TO_FLY)
             if ok:
                 f.armed[i] = True
             return ok
+        if f.armed[i]:
+            self.console(C.DISARMING)
         f.armed[i] = False
         return True
 

@@ -16,13 +16,14 @@ import math
 import os
 import threading
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from urllib.parse import urlparse
 
 import numpy as np
 
 from crazyflock.errors import UserError
 from crazyflock.radio import toc as T
+from crazyflock.radio.console import EventWatch
 from crazyflock.radio.faults import FaultConfig
 from crazyflock.radio.firmware import Firmware
 from crazyflock.radio.physics import HL_FLYING, HL_IDLE, HL_LANDING, HL_STOPPED, LOW_BATTERY_V, Fleet, warm_up
@@ -119,6 +120,7 @@ class _Drone:
     tx: int = 0
     rx_total: int = 0      # uplink packets the firmware handled
     tx_total: int = 0      # downlink packets it sent (before downlink loss)
+    stored_params: dict = field(default_factory=dict)   # persistent params: survive reboot()
 
 
 class MockRadio:
@@ -154,6 +156,7 @@ class MockRadio:
         self.ticks = 0
         self.overruns = 0
         self.sim_thread_id: int | None = None
+        self._events = EventWatch()
 
     # ------------------------------------------------------------------ setup
     def add_drone(self, uri: str, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
@@ -171,7 +174,8 @@ class MockRadio:
         with self._lock:
             now = self.now()
             i = self.f.add(pos, float(yaw), float(battery_v), faults.position_noise_m, now, auto_arm)
-            d = _Drone(uri, i, Firmware(self, i, now, _address_of(uri)), faults)
+            store: dict = {}
+            d = _Drone(uri, i, Firmware(self, i, now, _address_of(uri), store), faults, stored_params=store)
             self.drones.append(d)
             self._by_uri[key] = d
             self.connected = np.append(self.connected, False)
@@ -247,7 +251,8 @@ class MockRadio:
                         est_pos=tuple(float(x) for x in f.est_p[i]))
 
     def reboot(self, uri: str) -> None:
-        """Power-cycle a drone: supervisor unlocked, params and log blocks back to defaults."""
+        """Power-cycle a drone: supervisor unlocked, params and log blocks back to defaults (persistent
+        params to their stored values), the console prints its boot log again."""
         with self._lock:
             d = self._drone(uri)
             i, f = d.index, self.f
@@ -257,7 +262,7 @@ class MockRadio:
             f.ll_time[i], f.ll_prio[i], f.ll_expire[i] = -math.inf, False, -math.inf
             f.estop_wdt[i] = math.inf
             f.stab_stop[i] = False
-            d.fw = Firmware(self, i, self.now(), _address_of(d.uri))
+            d.fw = Firmware(self, i, self.now(), _address_of(d.uri), d.stored_params)
 
     def counters(self, uri: str) -> dict:
         """Packet counters of one drone (for benchmarks): what its firmware handled and sent, and
@@ -439,6 +444,8 @@ class MockRadio:
         self.ticks += 1
         self._faults(t)
         self.f.step(t, dt)
+        for i, text in self._events.poll(self.f):     # supervisor messages on the console
+            self.drones[i].fw.console(text)
         used = set()
         for d in self.drones:
             if d.link is not None and d.link.alive:
