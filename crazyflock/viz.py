@@ -357,10 +357,10 @@ def circles(centres, r: float, segments: int = 48) -> np.ndarray:
     return np.asarray(centres, float).reshape(-1, 1, 3) + ring[None]
 
 
-def flight_region(lo, hi, obstacles, starts=None, leader_path=None, margin: float = 0.6):
+def flight_region(lo, hi, obstacles, starts=None, leader_path=None, margin: float = 1.0):
     """(min xy, max xy) of where the flight happens (starts, leader path, obstacles, plus a
-    margin), inside the arena: what the cameras frame (not the whole geofence). Without starts
-    and leader path: the arena."""
+    margin for the flock's spread around its leader), inside the arena: what the cameras frame
+    (not the whole geofence). Without starts and leader path: the arena."""
     pts = [np.asarray(p, float).reshape(-1, 2) for p in (starts, leader_path) if p is not None]
     if not pts:
         return np.asarray(lo[:2], float), np.asarray(hi[:2], float)
