@@ -18,6 +18,7 @@ Entities (world frame, metres; timelines `flight_time` and `tick`):
   world/comm_range       a circle of the comm range around each drone (map only; toggle it in
                          the blueprint panel)
   world/setpoints        velocity setpoint arrows (vector x SETPOINT_ARROW_S)
+  world/focus            an invisible point at the flock's centre, which the 3-D view follows
   flight/phase           the flight phase (state timeline)
   drones/<plot>          one series per drone, then the plot's limit lines (same entity);
                          drones/<plot>/phase and drones/<plot>/safety: event markers
@@ -53,6 +54,7 @@ LEADER_PATH = (200, 200, 200, 160)
 LINK = (150, 150, 160, 130)
 RANGE = (150, 150, 170, 110)
 DROPPED = (90, 90, 90)
+FOCUS = (0, 0, 0, 0)              # invisible: the point the 3-D camera follows
 COLOR_WORDS = {GREY: "grey", RED: "red"}
 # bright on the dark background, far apart in hue, no red and no grey
 DRONE_COLORS = [(80, 160, 255), (255, 150, 40), (90, 215, 100), (200, 120, 255), (240, 225, 60),
@@ -266,6 +268,9 @@ class FlightViz:
                                                show_labels=True))
         for i in idx:
             self.trails[i].append(pos[i].copy())
+        live = idx[act[idx]]
+        if len(live):       # what the 3-D camera follows: the flock's centre (see-through)
+            self.rec.log("world/focus", rr.Points3D([pos[live].mean(0)], radii=0.001, colors=[FOCUS]))
         keep = [i for i, tr in enumerate(self.trails) if len(tr) > 1]
         if keep:
             self._draw("world/trails", rr.LineStrips3D([np.array(self.trails[i]) for i in keep],
@@ -386,14 +391,17 @@ def flight_blueprint(region, altitude: float, limits: dict, obstacles: bool = Tr
     arrows = f"setpoint arrows: velocity x {SETPOINT_ARROW_S:g} s"
     top = rrb.Spatial3DView(
         name=f"Map, top-down (grid 0.5 m; {arrows}; comm range circles)", origin="/world",
-        contents=["/world/**"], line_grid=grid, spatial_information=info,
-        eye_controls=rrb.EyeControls3D(position=(cx, cy - 1e-3 * span, 0.9 * span + altitude),
+        contents=["/world/**", "- /world/focus"], line_grid=grid, spatial_information=info,
+        eye_controls=rrb.EyeControls3D(position=(cx, cy - 1e-3 * span, 1.0 * span + altitude),
                                        look_target=(cx, cy, 0.0), eye_up=(0.0, 1.0, 0.0)))
+    d = max(2.5, 0.55 * span)          # the 3-D camera rides with the flock, this far behind
     persp = rrb.Spatial3DView(
-        name=f"3-D view ({arrows})", origin="/world",
-        contents=["/world/**", "- /world/comm_range"], line_grid=grid, spatial_information=info,
-        eye_controls=rrb.EyeControls3D(position=(x0 - 0.2 * span, y0 - 0.7 * span, 0.75 * span),
-                                       look_target=(cx, cy, altitude / 2), eye_up=(0.0, 0.0, 1.0)))
+        name=f"3-D view, follows the flock (arrows: velocity x {SETPOINT_ARROW_S:g} s)", origin="/world",
+        contents=["/world/**", "- /world/comm_range", "- /world/focus"], line_grid=grid,
+        spatial_information=info,
+        eye_controls=rrb.EyeControls3D(position=(cx - 0.45 * d, cy - 0.8 * d, altitude + 0.5 * d),
+                                       look_target=(cx, cy, altitude / 2), eye_up=(0.0, 0.0, 1.0),
+                                       tracking_entity="/world/focus"))
     window = rrb.VisibleTimeRange("flight_time",
                                   start=rrb.TimeRangeBoundary.cursor_relative(seconds=-PLOT_WINDOW_S),
                                   end=rrb.TimeRangeBoundary.cursor_relative())
