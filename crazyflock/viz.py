@@ -40,7 +40,7 @@ import numpy as np
 
 ENTITIES = ["world/arena", "world/obstacles", "world/starts", "world/leader_path", "world/leader",
             "world/drones", "world/trails", "world/links", "world/comm_range", "world/setpoints",
-            "flight/phase", "events"]
+            "world/lost_drones", "world/focus", "flight/phase", "events"]
 SERIES = ["altitude", "speed", "nearest", "clearance", "battery", "link_quality"]
 PHASES = ("preflight", "takeoff", "flock", "hover", "settle", "land", "done")
 POLICY_PHASES = ("flock", "hover", "settle")
