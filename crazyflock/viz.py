@@ -2,9 +2,9 @@
 flying: every recording carries a blueprint (`flight_blueprint`), so the viewer opens the same way
 every time.
 
-Layout: a large top-down map and a 3-D perspective view side by side, the pilot's time series
-stacked on the right (phase, altitude, horizontal speed, nearest neighbour, obstacle clearance,
-battery, link quality), the event log along the bottom.
+Layout: a large top-down map and a 3-D perspective view (following the flock) side by side, the
+event log below them; the pilot's time series stacked on the right, full height (phase, altitude,
+horizontal speed, nearest neighbour, obstacle clearance, battery, link quality: the last 10 s).
 
 Entities (world frame, metres; timelines `flight_time` and `tick`):
   world/arena            the geofence box (static)

@@ -184,7 +184,7 @@ def test_report_plot_and_replay(tmp_path, capsys):
     ("noticks", "ticks.csv: no such file"),
     ("nosummary", "summary.json: no such file"),
     ("noflight", "flight.yaml: no such file"),
-    ("badnumber", "column x: 'abc' is not a number"),
+    ("badnumber", "ticks.csv:6: column x: 'abc' is not a number"),
     ("badheader", "missing column(s) x"),
     ("order", "one row per drone in the order cf01, cf02, cf03"),
     ("badjson", "summary.json:1:2: not JSON"),

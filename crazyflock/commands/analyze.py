@@ -100,10 +100,10 @@ def load_log(d: Path) -> FlightLogData:
     if len(bad):
         raise UserError(f"{d / 'ticks.csv'}: line {2 + bad[0] * n}: expected one row per drone in "
                         f"the order {', '.join(flight.labels)} (flight.yaml)")
-    num = {c: _numbers(rows, col[c], c, d / "ticks.csv").reshape(-1, n) for c in NUMERIC}
+    num = {c: _numbers(rows, col[c], c, d / "ticks.csv", 1).reshape(-1, n) for c in NUMERIC}
     phase = np.array([r[col["phase"]] for r in rows[::n]])
     has_leader = all(c in col for c in LEADER)
-    leader = (np.stack([_numbers(rows[::n], col[c], c, d / "ticks.csv") for c in LEADER], 1)
+    leader = (np.stack([_numbers(rows[::n], col[c], c, d / "ticks.csv", n) for c in LEADER], 1)
               if has_leader else np.full((len(phase), 4), np.nan))
     policy = np.isin(phase, POLICY_PHASES)
     source = "the log's leader_* columns"
@@ -171,14 +171,15 @@ def _read_rows(path: Path) -> tuple[list[str], list[list[str]], bool]:
     return header, body, partial
 
 
-def _numbers(rows, j: int, name: str, path: Path) -> np.ndarray:
+def _numbers(rows, j: int, name: str, path: Path, step: int) -> np.ndarray:
+    """Column j as floats ('' -> nan); `rows` is every `step`-th data row of the file."""
     out = np.empty(len(rows))
     for k, r in enumerate(rows):
         try:
             out[k] = float(r[j]) if r[j] != "" else np.nan
         except ValueError:
-            raise UserError(f"{path}: column {name}: {r[j]!r} is not a number "
-                            f"(row {k + 1} of the ones read)") from None
+            raise UserError(f"{path}:{2 + k * step}: column {name}: {r[j]!r} is not a "
+                            "number") from None
     return out
 
 
@@ -258,16 +259,19 @@ def _metrics_over(log: FlightLogData, ticks: np.ndarray) -> dict:
             **{k: _num(vals[k]) for k in ("mae", "v", "tau", "dmin")}}
 
 
+AIRBORNE_Z = 0.08      # m above its first logged height: a drone counts as in the air
+
+
 def world_figures(log: FlightLogData) -> dict:
-    """What a pilot checks, in the world frame over the airborne ticks (not landed ones)."""
-    air = np.isin(log.phase, ("takeoff", *POLICY_PHASES))
-    ok = log.active & np.isfinite(log.pos).all(-1)
-    p = np.where(ok[..., None], log.pos, np.nan)[air]
+    """What a pilot checks, in the world frame, over the drones in the air (any phase)."""
+    z = log.pos[..., 2]
+    air = log.active & np.isfinite(log.pos).all(-1) & (z - z[0] > AIRBORNE_Z)
+    p = np.where(air[..., None], log.pos, np.nan)
     d = np.linalg.norm(p[:, :, None] - p[:, None], axis=-1)
     n = log.pos.shape[1]
     d[:, np.arange(n), np.arange(n)] = np.nan
-    out = {"min_pair_distance_m": _nanmin(d),
-           "max_horizontal_speed_mps": _nanmax(np.linalg.norm(log.vel[air][..., :2], axis=-1))}
+    speed = np.where(air, np.linalg.norm(log.vel[..., :2], axis=-1), np.nan)
+    out = {"min_pair_distance_m": _nanmin(d), "max_horizontal_speed_mps": _nanmax(speed)}
     o = log.flight.obstacles
     if len(o):
         c = np.linalg.norm(p[:, :, None, :2] - o[None, None, :, :2], axis=-1) - o[:, 2]
@@ -324,7 +328,7 @@ def print_report(log: FlightLogData, table: dict) -> None:
              f"(cap {sf.max_speed_mps:g})"]
     if "min_obstacle_clearance_m" in w:
         parts.append(f"min obstacle clearance {_fmt(w['min_obstacle_clearance_m'], 0, 3)} m")
-    print("world, airborne: " + "; ".join(parts))
+    print(f"world frame, drones in the air (> {AIRBORNE_Z:g} m up): " + "; ".join(parts))
 
 
 def _fmt(x, width: int, digits: int) -> str:
@@ -347,7 +351,7 @@ def draw_figure(log: FlightLogData, path: Path) -> Path:
     import matplotlib.pyplot as plt
     from matplotlib.patches import Circle, Rectangle
 
-    from crazyflock.viz import palette
+    from crazyflock.viz import palette, pilot_series
 
     f, sf = log.flight, log.flight.spec.safety
     colors = [tuple(c / 255 * 0.8 for c in rgb) for rgb in palette(f.n)]
@@ -372,8 +376,6 @@ def draw_figure(log: FlightLogData, path: Path) -> Path:
     ax.grid(alpha=0.3)
     t = log.t - log.t[0]
     ok = log.active & np.isfinite(log.pos).all(-1)
-    from crazyflock.viz import pilot_series
-
     ser = [pilot_series(log.pos[k], log.vel[k], ok[k], f.obstacles) for k in range(len(t))]
     plots = [("speed", "horizontal speed (m/s)", [(sf.max_speed_mps, "cap", "tab:red")]),
              ("nearest", "nearest neighbour (m)", [(sf.min_separation_m, "separation", "0.4"),
