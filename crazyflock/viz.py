@@ -146,8 +146,9 @@ class FlightViz:
         rec.log("flight/phase", rr.StateConfiguration(
             values=list(PHASES), colors=[PHASE_COLORS[p] for p in PHASES]), static=True)
 
-    def flight_scene(self, flight) -> None:
-        """`static_scene` from a validated flight (crazyflock.station.config.Flight)."""
+    def flight_scene(self, flight, t: float = 0.0) -> None:
+        """`static_scene` from a validated flight (crazyflock.station.config.Flight), at the
+        flight's start (time t): the phase timeline opens with preflight."""
         spec, s = flight.spec, flight.spec.safety
         self.static_scene(spec.arena.min, spec.arena.max, flight.obstacles, spec.altitude_m + 0.2,
                           starts=flight.starts, leader_path=flight.leader.points,
@@ -155,6 +156,7 @@ class FlightViz:
                           limits={"speed_cap": s.max_speed_mps, "separation": s.min_separation_m,
                                   "collision": s.collision_distance_m, "battery_min": s.min_battery_v,
                                   "altitude": spec.altitude_m, "ceiling": spec.arena.max[2]})
+        self.phase(t, "preflight")
 
     # ------------------------------------------------------------------ time-stamped
     def _at(self, t: float, k: int | None = None) -> None:

@@ -203,6 +203,26 @@ def test_static_scene_without_the_flight_still_sends_the_layout(tmp_path):
     assert {"/drones/altitude", "/drones/speed"} <= rrd_entities(path)
 
 
+def test_flight_scene_takes_the_limits_and_plan_from_the_flight_file(tmp_path):
+    from crazyflock.station.config import load_flight
+
+    flight = load_flight(Path(__file__).parents[1] / "flights" / "six_obstacle.yaml", load_model=False)
+    path = tmp_path / "s.rrd"
+    v = FlightViz("test", flight.labels, save=path)
+    v.flight_scene(flight)
+    v.close()
+    series = {o: n for n, (c, o) in blueprint_views(path).items() if c == "TimeSeries"}
+    s = flight.spec.safety
+    assert f"cap {s.max_speed_mps:g}" in series["/drones/speed"]
+    assert f"minimum {s.min_battery_v:g}" in series["/drones/battery"]
+    starts = rows(path, "/world/starts", "Points3D:positions")[0][1]
+    assert np.allclose(np.array(starts)[:, :2], flight.starts)
+    strip = np.array(rows(path, "/world/leader_path", "LineStrips3D:strips")[0][1][0])
+    assert np.allclose(strip[:, :2], flight.leader.points) and np.allclose(strip[:, 2], 0.6)
+    states = [(t, v[0]) for t, v in rows(path, "/flight/phase", "StateChange:state") if t is not None]
+    assert states[0] == (0.0, "preflight")
+
+
 @pytest.mark.slow
 def test_dry_run_rrd_has_the_layout_the_flight_and_nothing_stale(tmp_path):
     """A dry run (test policy, short flight) through `crazyflock fly`: its flight.rrd holds the

@@ -428,7 +428,6 @@ def write_rrd(log: FlightLogData, path: Path) -> Path:
                      for e in log.summary.get("events", []) if isinstance(e, dict)),
                     key=lambda e: e[0])
     ev = 0
-    viz.phase(0.0, "preflight")
     every = max(1, int(round(f.spec.control.rate_hz / f.spec.control.viz_hz)))
     rc_w = f.spec.comm.range * f.frame.scale
     alt = f.spec.altitude_m
