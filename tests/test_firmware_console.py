@@ -134,3 +134,21 @@ def test_watchdog_lock_and_crash_messages(radio):
         assert "SUP: Locked" not in con.text.split("SUP: Crashed")[0]
     finally:
         scf.close_link()
+
+
+def test_commander_watchdog_shutdown_prints_the_lock(radio):
+    """Setpoints stop while flying: the watchdog levels out (nothing printed, as the firmware),
+    then after 2 s stops the motors and locks the supervisor, which prints its message."""
+    scf, con = open_cf(radio)
+    try:
+        cf = scf.cf
+        cf.supervisor.send_arming_request(True)
+        assert con.wait_for("SUP: Ready to fly\n")
+        for _ in range(60):                              # ~0.6 s climbing at 0.5 m/s
+            cf.commander.send_velocity_world_setpoint(0, 0, 0.5, 0)
+            time.sleep(0.01)
+        assert radio.true_state(URI)["flying"]
+        assert con.wait_for("SUP: Locked, reboot required\n", timeout=6.0)
+        assert radio.true_state(URI)["locked"]
+    finally:
+        scf.close_link()
