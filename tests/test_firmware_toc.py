@@ -57,6 +57,9 @@ def test_table_size_and_sample_entries():
                         ("pm.vbat", "float")]:
         assert L[name] == ctype, name
     assert "posCtlPid.xyVelMax" not in P and "sys.armed" not in L      # twin-only names are gone
+    defaults = {p.full: p.default for p in T.PARAM_TOC}      # the firmware's own initial values
+    assert defaults["ctrlMel.kp_xy"] == 0.4 and defaults["supervisor.prefltTimeout"] == 30000
+    assert defaults["pid_rate.roll_kp"] == 250.0                  # the twin's (pidInit at runtime)
     decks = {p.name: p.default for p in T.PARAM_TOC if p.group == "deck"}
     assert decks.pop("bcLighthouse4") == 1 and set(decks.values()) == {0.0}
 
@@ -71,11 +74,15 @@ def test_shipped_table_is_what_the_generator_writes(tmp_path):
 
 FAKE_C = """
 #include "param.h"
+#define DEMO_KP 1.5f
 static float gain = 2.5f;
 static uint8_t fitted;
+static struct { float kp; float ki; } pid = { .kp = DEMO_KP, .ki = 0.25 };
 PARAM_GROUP_START(demo)
 PARAM_ADD(PARAM_FLOAT | PARAM_PERSISTENT, gain, &gain)   /* persistent, default 2.5 */
 PARAM_ADD_CORE(PARAM_UINT8 | PARAM_RONLY, bcDemo, &fitted)
+PARAM_ADD(PARAM_FLOAT, kp, &pid.kp)
+PARAM_ADD(PARAM_FLOAT, ki, &pid.ki)
 #ifdef CONFIG_DEMO_EXTRA
 PARAM_ADD(PARAM_INT16, extra, &extra)
 #else
@@ -116,7 +123,8 @@ def test_generator_reads_declarations_under_the_build_config(tmp_path, extra):
     table = json.loads(out.read_text())
     third = ["demo", "extra", "int16_t", [], 0.0] if extra else ["demo", "plain", "uint16_t", [], 0.0]
     assert table["params"] == [["demo", "gain", "float", ["persistent"], 2.5],
-                               ["demo", "bcDemo", "uint8_t", ["core", "ro"], 0.0], third]
+                               ["demo", "bcDemo", "uint8_t", ["core", "ro"], 0.0],
+                               ["demo", "kp", "float", [], 1.5], ["demo", "ki", "float", [], 0.25], third]
     logs = [["demo", "out", "float", ["core"]]] + ([["demo", "deep", "int32_t", []]] if extra else [])
     assert table["logs"] == logs + [["demo", "rate", "float", []]]
 

@@ -8,8 +8,9 @@ Reads the firmware's own declarations -- it copies no code, only the table they 
 2. the Kbuild files (`obj-y` / `obj-$(CONFIG_X)`) give the compiled sources, in link order;
 3. in each source (preprocessed for `#if` / `#ifdef` against that configuration) every
    PARAM_GROUP_START / PARAM_ADD* and LOG_GROUP_START / LOG_ADD* gives a group, a name, a type and
-   the flags (read-only, persistent, core). A parameter whose address is a plain file-level
-   variable with a literal initializer gets that literal as its default; every other default is 0.
+   the flags (read-only, persistent, core). A parameter's default is the initial value the source
+   spells out for the variable it points at -- `type name = 2.5f;`, or `.field = PID_KP,` in a
+   designated struct initializer (a numeric #define of the file or of the headers) -- else 0.
 
 The output is JSON (loaded with json.load, no code): the twin's tables in crazyflock/radio/toc.py
 are built from it. Rerun this after a firmware update and commit the regenerated file.
@@ -184,8 +185,9 @@ def _cexpr(expr: str, cfg: dict, local: dict) -> bool:
         return False
 
 
-def active_lines(text: str, cfg: dict) -> list[str]:
-    """The lines of a C file that a build with `cfg` compiles (#if/#ifdef/#elif/#else/#endif)."""
+def active_lines(text: str, cfg: dict, keep_defines: bool = False) -> list[str]:
+    """The lines of a C file that a build with `cfg` compiles (#if/#ifdef/#elif/#else/#endif);
+    with keep_defines, the live #define lines are kept too."""
     local: dict[str, str] = {}
     stack: list[list[bool]] = []        # [this branch active, some branch already taken]
     out = []
@@ -214,6 +216,8 @@ def active_lines(text: str, cfg: dict) -> list[str]:
                 parts = rest.split(None, 1)
                 if parts and "(" not in parts[0]:
                     local[parts[0]] = parts[1].strip() if len(parts) > 1 else ""
+                if keep_defines:
+                    out.append(line)
             elif kw == "undef" and live:
                 local.pop(rest.strip(), None)
             continue
@@ -227,27 +231,75 @@ _DECL = re.compile(r"\b(PARAM_GROUP_START|LOG_GROUP_START|PARAM_ADD_CORE_WITH_CA
                    r"|LOG_ADD|STATS_CNT_RATE_LOG_ADD_DEBUG|STATS_CNT_RATE_LOG_ADD)\s*\(([^()]*(?:\([^()]*\)[^()]*)*)\)")
 
 
-def _literal_defaults(text: str) -> dict[str, float]:
-    """File-level `type name = <number>;` initializers, for the defaults of plain variables."""
+_NUM = r"\(?\s*(-?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?)[fFuUlL]*\s*\)?"
+_NUM_OR_NAME = r"\(?\s*(-?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?|[A-Z_][A-Z0-9_]*)[fFuUlL]*\s*\)?"
+
+
+def numeric_macros(text: str) -> dict[str, float]:
+    """`#define NAME <number>` of (already preprocessed) lines."""
     out = {}
-    for m in re.finditer(r"^(?:static\s+)?(?:const\s+)?(?:volatile\s+)?[A-Za-z_]\w*\s+\**([A-Za-z_]\w*)"
-                         r"\s*=\s*"
-                         r"\(?\s*(-?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?)[fFuUlL]*\s*\)?\s*;",
-                         text, re.M):
-        try:
-            out.setdefault(m.group(1), float(m.group(2)))
-        except ValueError:
-            pass
+    for m in re.finditer(r"^\s*#\s*define\s+([A-Za-z_]\w*)\s+" + _NUM + r"\s*$", text, re.M):
+        out.setdefault(m.group(1), float(m.group(2)))
     return out
 
 
-def declarations(path: str, cfg: dict, debug_log: bool):
-    """(params, logs) declared by one compiled file, in order."""
+def header_macros(root: str, cfg: dict) -> dict[str, float]:
+    """Numeric #defines of the headers a CF2 build sees (other platforms' defaults skipped)."""
+    out: dict[str, float] = {}
+    for dirpath, _, files in sorted(os.walk(os.path.join(root, "src"))):
+        for fn in sorted(files):
+            other_platform = fn.startswith("platform_defaults_") and fn != "platform_defaults_cf2.h"
+            if not fn.endswith(".h") or other_platform:
+                continue
+            with open(os.path.join(dirpath, fn), encoding="utf-8", errors="replace") as fh:
+                text = _strip_comments(fh.read())
+            kept = "\n".join(active_lines(text, cfg, keep_defines=True))
+            for k, v in numeric_macros(kept).items():
+                out.setdefault(k, v)
+    return out
+
+
+def _value(token: str, macros: dict[str, float]):
+    try:
+        return float(token)
+    except ValueError:
+        return macros.get(token)
+
+
+def _literal_defaults(text: str, macros: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
+    """Initial values the file spells out, for the defaults of the variables params point at:
+    `type name = <number | MACRO>;` (by variable) and `.field = <number | MACRO>,` in designated
+    struct initializers (by field name, kept only where every initializer of that field agrees)."""
+    plain: dict[str, float] = {}
+    for m in re.finditer(r"^(?:static\s+)?(?:const\s+)?(?:volatile\s+)?[A-Za-z_]\w*\s+\**([A-Za-z_]\w*)"
+                         r"\s*=\s*" + _NUM_OR_NAME + r"\s*;", text, re.M):
+        v = _value(m.group(2), macros)
+        if v is not None:
+            plain.setdefault(m.group(1), v)
+    fields: dict[str, set] = {}
+    for m in re.finditer(r"\.([A-Za-z_]\w*)\s*=\s*" + _NUM_OR_NAME + r"\s*[,}]", text):
+        v = _value(m.group(2), macros)
+        fields.setdefault(m.group(1), set()).add(v)
+    return plain, {k: next(iter(v)) for k, v in fields.items() if len(v) == 1 and None not in v}
+
+
+def _default_of(addr: str, plain: dict, fields: dict) -> float:
+    """Default of the variable at `&addr`: a plain variable, or the last field of a struct path."""
+    if re.fullmatch(r"\w+", addr):
+        return plain.get(addr, 0.0)
+    m = re.fullmatch(r"[\w.\->\[\]]*?(?:\.|->)(\w+)", addr)
+    return fields.get(m.group(1), 0.0) if m else 0.0
+
+
+def declarations(path: str, cfg: dict, debug_log: bool, macros: dict | None = None):
+    """(params, logs) declared by one compiled file, in order; `macros` are the headers' numeric
+    #defines (for defaults spelled as a macro)."""
     with open(path, encoding="utf-8", errors="replace") as fh:
         text = _strip_comments(fh.read())
-    lines = active_lines(text, cfg)
-    code = "\n".join(lines)
-    lits = _literal_defaults(code)
+    code = "\n".join(active_lines(text, cfg, keep_defines=True))
+    known = dict(macros or {})
+    known.update(numeric_macros(code))
+    plain, fields = _literal_defaults(code, known)
     params, logs = [], []
     group = None
     for m in _DECL.finditer(code):
@@ -272,8 +324,8 @@ def declarations(path: str, cfg: dict, debug_log: bool):
         ctype = next(PARAM_CTYPES[t] for t in tokens if t in PARAM_CTYPES)
         flags = sorted({PARAM_FLAGS[t] for t in tokens if t in PARAM_FLAGS}
                        | ({"core"} if "CORE" in macro else set()))
-        addr = args[2].lstrip("&").strip() if len(args) > 2 else ""
-        default = lits.get(addr, 0.0) if re.fullmatch(r"\w+", addr) else 0.0
+        addr = args[2].strip().lstrip("&").strip() if len(args) > 2 else ""
+        default = _default_of(addr, plain, fields)
         params.append([group, args[1], ctype, flags, default])
     return params, logs
 
@@ -296,8 +348,9 @@ def generate(root: str, defconfig: str) -> dict:
     debug_log = cfg.get("DEBUG_LOG_ENABLE") == "y"
     params, logs, src_of = [], [], {}
     sources = compiled_sources(root, cfg)
+    macros = header_macros(root, cfg)
     for path in sources:
-        p, lg = declarations(path, cfg, debug_log)
+        p, lg = declarations(path, cfg, debug_log, macros)
         for r in p + lg:
             src_of[id(r)] = os.path.relpath(path, root)
         params += p
