@@ -224,6 +224,26 @@ def test_bad_logs_are_one_line_and_exit_2(tmp_path, capsys, breakage, message):
     assert "Traceback" not in err
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--plot", "f.txt"], "--plot: f.txt: expected a .png / .pdf / .svg file name"),
+    (["--rrd", "nowhere/f.rrd"], "--rrd: nowhere: no such folder"),
+])
+def test_bad_output_names_are_one_line_before_any_work(tmp_path, capsys, monkeypatch, args, message):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = analyze(capsys, tmp_path / "no-log-needed", *args)
+    assert code == 2 and out == "" and message in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_log_that_never_flocked_says_so(tmp_path, capsys):
+    log = write_log(tmp_path / "log")
+    ticks = log / "ticks.csv"
+    text = ticks.read_text().splitlines()
+    ticks.write_text("\n".join(text[:1 + 3 * 10]) + "\n")      # the 10 takeoff ticks only
+    code, out, err = analyze(capsys, log, "--plot", tmp_path / "f.png")
+    assert code == 0, err
+    assert "no policy phase was flown" in out and (tmp_path / "f.png").is_file()
+
+
 def test_a_cut_last_tick_is_left_out(tmp_path, capsys):
     """A crash mid-write: the last tick has 2 of 3 rows, the second one cut short."""
     log = write_log(tmp_path / "log")

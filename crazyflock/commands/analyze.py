@@ -64,6 +64,8 @@ class FlightLogData:
 
 
 def run(args) -> int:
+    _check_output(args.plot, "--plot", (".png", ".pdf", ".svg"))
+    _check_output(args.rrd, "--rrd", (".rrd",))
     log = load_log(Path(args.log_dir))
     table = phase_metrics(log)
     if args.json:
@@ -77,6 +79,17 @@ def run(args) -> int:
         out = write_rrd(log, Path(args.rrd))
         print(f"rerun recording: {out}")
     return 0
+
+
+def _check_output(name, flag: str, suffixes) -> None:
+    """Before any work: an output file name with a known suffix, in a folder that exists."""
+    if name is None:
+        return
+    path = Path(name)
+    if path.suffix.lower() not in suffixes:
+        raise UserError(f"{flag}: {path}: expected a {' / '.join(suffixes)} file name")
+    if not path.parent.is_dir():
+        raise UserError(f"{flag}: {path.parent}: no such folder")
 
 
 # ---------------------------------------------------------------------- reading a log
@@ -102,19 +115,22 @@ def load_log(d: Path) -> FlightLogData:
                         f"the order {', '.join(flight.labels)} (flight.yaml)")
     num = {c: _numbers(rows, col[c], c, d / "ticks.csv", 1).reshape(-1, n) for c in NUMERIC}
     phase = np.array([r[col["phase"]] for r in rows[::n]])
-    has_leader = all(c in col for c in LEADER)
-    leader = (np.stack([_numbers(rows[::n], col[c], c, d / "ticks.csv", n) for c in LEADER], 1)
-              if has_leader else np.full((len(phase), 4), np.nan))
-    policy = np.isin(phase, POLICY_PHASES)
-    source = "the log's leader_* columns"
-    if not np.isfinite(leader[policy]).all():
-        leader = rebuild_leader(flight, num["t"][:, 0], phase)
-        source = "rebuilt from flight.yaml's leader path and the phases (no leader columns in the log)"
+    leader, source = _leader(rows[::n], col, n, d / "ticks.csv", flight, num["t"][:, 0], phase)
     xyz = lambda a, b, c: np.stack([num[a], num[b], num[c]], -1)  # noqa: E731
     return FlightLogData(d, flight, summary, num["t"][:, 0], num["tick"][:, 0].astype(int), phase,
                          num["active"] > 0.5, xyz("x", "y", "z"), xyz("vx", "vy", "vz"),
                          xyz("sp_vx", "sp_vy", "sp_vz"), np.stack([num["u_x"], num["u_y"]], -1),
                          num["link_quality"], num["vbat"], leader, source, partial)
+
+
+def _leader(tick_rows, col, n: int, path: Path, flight, t, phase) -> tuple[np.ndarray, str]:
+    """(T, 4) world leader and where it came from: the log's leader_* columns, or rebuilt."""
+    if all(c in col for c in LEADER):
+        leader = np.stack([_numbers(tick_rows, col[c], c, path, n) for c in LEADER], 1)
+        if np.isfinite(leader[np.isin(phase, POLICY_PHASES)]).all():
+            return leader, "the log's leader_* columns"
+    return (rebuild_leader(flight, t, phase), "rebuilt from flight.yaml's leader path and the phases "
+            "(the log has no leader columns, or empty ones)")
 
 
 def _load_flight(path: Path):
@@ -312,6 +328,8 @@ def print_report(log: FlightLogData, table: dict) -> None:
     print(f"paper metrics (policy frame: world / {f.frame.scale:g}; Dmin, tau in policy metres)")
     print(f"  {'phase':8s} {'ticks':>6s} {'dur s':>6s} {'C':>3s} {'MAE':>8s} {'V':>9s} "
           f"{'tau':>7s} {'Dmin':>7s}")
+    if not table:
+        print("  no policy phase was flown (no flock / hover / settle ticks): no paper metrics")
     for name, r in table.items():
         print(f"  {name:8s} {r['ticks']:6d} {r['duration_s']:6.2f} {int(r['completion']):3d} "
               f"{_fmt(r['mae'], 8, 3)} {_fmt(r['v'], 9, 4)} {_fmt(r['tau'], 7, 3)} "
@@ -419,8 +437,6 @@ def write_rrd(log: FlightLogData, path: Path) -> Path:
     from crazyflock.viz import FlightViz
 
     f = log.flight
-    if path.suffix != ".rrd":
-        raise UserError(f"--rrd: {path}: expected a .rrd file name")
     viz = FlightViz(f"{f.spec.name} (replayed from {log.dir.name})", f.labels, save=path,
                     viz_hz=f.spec.control.viz_hz)
     viz.flight_scene(f)
