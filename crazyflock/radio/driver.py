@@ -25,7 +25,7 @@ class MockDriver(CRTPDriver):
         super().__init__()
         self.needs_resending = True
         self.uri = ""
-        self.in_queue: queue.Queue | None = None
+        self.in_queue: queue.SimpleQueue | None = None
         self._link = None
         self.link_error_callback = None
 
@@ -37,11 +37,13 @@ class MockDriver(CRTPDriver):
             raise Exception("Link already open!")
         self.uri = uri
         self.link_error_callback = link_error_callback
-        self.in_queue = queue.Queue()
-        q = self.in_queue
+        # SimpleQueue (C): a put / get is one call, no Python-level Condition; 20 links at 100 Hz
+        # put ~2400 packets/s from the simulation thread, each waking one cflib reader thread
+        self.in_queue = queue.SimpleQueue()
+        put = self.in_queue.put
 
         def deliver(header, data):
-            q.put(CRTPPacket(header, data))
+            put(CRTPPacket(header, data))
 
         self._link = self.radio.open_link(drone, deliver, link_error_callback,
                                           radio_link_statistics_callback)

@@ -39,6 +39,9 @@ def header(port: int, channel: int) -> int:
     return ((port & 0x0F) << 4) | 0x0C | (channel & 0x03)
 
 
+LOG_DATA_HEADER = header(P_LOG, 2)
+
+
 class _Block:
     __slots__ = ("items", "period", "running", "next_due", "fmt", "size")
 
@@ -48,6 +51,16 @@ class _Block:
         self.running = False
         self.next_due = 0.0
         self.size = 0
+        self.fmt = None          # (items it was built for, Struct, saturated int items): packer()
+
+    def packer(self):
+        """One precompiled Struct for [id, 24-bit ms, values...] (rebuilt when items change): a log
+        packet is one pack call, not one per variable (the mock's 100 Hz hot path)."""
+        if self.fmt is None or self.fmt[0] is not self.items:
+            ints = tuple((k, *T.INT_RANGE[c]) for k, (_, c) in enumerate(self.items) if c in T.INT_RANGE)
+            st = struct.Struct("<BHB" + "".join(c for _, c in self.items))
+            self.fmt = (self.items, st, ints)
+        return self.fmt
 
 
 class Firmware:
@@ -245,8 +258,9 @@ class Firmware:
                     yield idx
 
     def log_tick(self, t, values) -> None:
-        """Emit every running block that is due; `values[idx]` is the (N,) array of var idx."""
+        """Emit every running block that is due; `values[idx]` is the (N,) sequence of var idx."""
         half_tick = 0.5 * self.sim.tick_s
+        i = self.i
         for bid, b in list(self.blocks.items()):
             if not b.running:
                 continue
@@ -256,10 +270,12 @@ class Firmware:
                 due = b.next_due          # stamped with the timer's period, as the firmware is
                 b.next_due += b.period
                 ms = int(round((due - self.boot_t) * 1000.0)) & 0xFFFFFF
-                out = bytearray([bid, ms & 0xFF, (ms >> 8) & 0xFF, (ms >> 16) & 0xFF])
-                for idx, fmt in b.items:
-                    out += T.pack_value(fmt, values[idx][self.i])
-                self.emit(P_LOG, 2, out)
+                _, st, ints = b.packer()
+                vals = [values[idx][i] for idx, _ in b.items]
+                for k, lo, hi in ints:     # the firmware's saturating casts (as T.pack_value)
+                    v = vals[k]
+                    vals[k] = int(min(max(round(v if v == v else 0.0), lo), hi))
+                self.sim.emit(i, LOG_DATA_HEADER, st.pack(bid, ms & 0xFFFF, ms >> 16, *vals))
             if b.next_due < t - 0.1:     # starved for long: drop the backlog
                 b.next_due = t + b.period
 

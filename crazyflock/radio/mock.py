@@ -123,6 +123,19 @@ class _Drone:
     stored_params: dict = field(default_factory=dict)   # persistent params: survive reboot()
 
 
+class _LogValues(dict):
+    """One tick's log variables, each computed for every drone on first use (a list of floats, so a
+    block packs without numpy scalars): a 10 Hz status block costs nothing on the other 9 ticks."""
+
+    def __init__(self, radio):
+        super().__init__()
+        self.radio = radio
+
+    def __missing__(self, idx):
+        v = self[idx] = np.asarray(T.LOG_TOC[idx].fn(self.radio), float).tolist()
+        return v
+
+
 class MockRadio:
     """Simulated Crazyflie 2.1 swarm served to cflib (see docs/radio.md).
 
@@ -156,6 +169,7 @@ class MockRadio:
         self.ticks = 0
         self.overruns = 0
         self.sim_thread_id: int | None = None
+        self._outbox: list | None = None  # set while a tick emits its log blocks (see _tick)
         self._events = EventWatch()
 
     # ------------------------------------------------------------------ setup
@@ -368,6 +382,8 @@ class MockRadio:
         if fl.latency_ms or fl.jitter_ms:
             due = self._due(link, "down_due", fl)
             self._schedule(due, lambda: link.alive and link.deliver(header, data))
+        elif self._outbox is not None:     # the simulation tick: after its work (fewer GIL handoffs)
+            self._outbox.append((link.deliver, header, data))
         else:
             link.deliver(header, data)
 
@@ -446,15 +462,16 @@ class MockRadio:
         self.f.step(t, dt)
         for i, text in self._events.poll(self.f):     # supervisor messages on the console
             self.drones[i].fw.console(text)
-        used = set()
-        for d in self.drones:
-            if d.link is not None and d.link.alive:
-                used.update(d.fw.log_vars_in_use())
-        if used:
-            values = {idx: np.asarray(T.LOG_TOC[idx].fn(self), float) for idx in used}
+        values = _LogValues(self)
+        self._outbox = out = []       # this tick's downlink: delivered in one burst once it is built
+        try:
             for d in self.drones:
                 if d.link is not None and d.link.alive:
                     d.fw.log_tick(t, values)
+        finally:
+            self._outbox = None
+        for deliver, header, data in out:
+            deliver(header, data)
         if t - self._rate_t >= 1.0:
             span = t - self._rate_t
             self.rx_rate = np.array([d.rx / span for d in self.drones])

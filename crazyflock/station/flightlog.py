@@ -39,18 +39,16 @@ class FlightLog:
         """Write N rows. sp_pos/sp_vel (N,3) world (nan when not sent), u (N,2) policy frame,
         leader (p_r, v_r) world (2,) each, or None: what `crazyflock analyze` needs for the expert."""
         n = len(labels)
-        r = lambda x: "" if not np.isfinite(x) else f"{x:.4f}"  # noqa: E731
-        lead = ["", "", "", ""] if leader is None else [r(float(x)) for x in (*leader[0], *leader[1])]
-        rows = []
-        for i in range(n):
-            rows.append([f"{t:.3f}", k, phase, labels[i], uris[i], int(active[i]),
-                         *(r(x) for x in snap.pos[i]), *(r(x) for x in snap.vel[i]),
-                         r(snap.age[i] * 1000.0),
-                         *(r(x) for x in sp_pos[i]), *(r(x) for x in sp_vel[i]),
-                         *(r(x) for x in u[i]), int(heard[i]), r(snap.lq[i]), r(snap.vbat[i]),
-                         r(snap.var[i]), int(link.packets_sent[i]), int(link.packets_received[i]),
-                         int(link.state_missed[i]), *lead])
-        self._w.writerows(rows)
+        lead = ["", "", "", ""] if leader is None else _cells([float(x) for x in (*leader[0], *leader[1])])
+        # one numpy -> list conversion per block of columns, then plain-float formatting: per-element
+        # numpy scalars cost ~1.5 ms a tick at N = 20 (the station's largest per-tick cost)
+        num = np.column_stack([snap.pos, snap.vel, snap.age * 1000.0, sp_pos, sp_vel, u]).tolist()
+        tail = np.column_stack([snap.lq, snap.vbat, snap.var]).tolist()
+        ints = np.column_stack([active, heard, link.packets_sent, link.packets_received,
+                                link.state_missed]).astype(np.int64).tolist()
+        ts = f"{t:.3f}"
+        self._w.writerows([ts, k, phase, labels[i], uris[i], a, *_cells(num[i]), h, *_cells(tail[i]),
+                           ps, pr, sm, *lead] for i, (a, h, ps, pr, sm) in enumerate(ints))
         self.rows += n
         self.maybe_flush()
 
@@ -79,6 +77,11 @@ class FlightLog:
                 f.close()
             except ValueError:
                 pass
+
+
+def _cells(xs: list[float]) -> list[str]:
+    """CSV cells of plain floats: 4 decimals, empty when not finite."""
+    return [f"{x:.4f}" if math.isfinite(x) else "" for x in xs]
 
 
 def _clean(x):
