@@ -79,3 +79,43 @@ def test_a_late_tick_still_integrates_the_whole_interval():
             f.step(0.3 * (k + 1) / ticks, 0.3 / ticks)
         runs.append(f.p[0].copy())
     np.testing.assert_allclose(runs[1], runs[0], atol=0.02)
+
+
+@pytest.mark.parametrize("kernel", ["numpy", "numba"])
+def test_a_drone_resting_on_the_floor_does_not_slide(kernel):
+    """Motors on, planner flying, but the thrust never lifts it (a go_to at floor height after a
+    lost takeoff): friction holds it where it stands; a climb still lifts off."""
+    f = P.Fleet(np.random.default_rng(0), kernel=kernel)
+    f.add((0.3, -0.2, 0.0), 0.0, 4.1, 0.0, 0.0)
+    f.armed[0] = True
+    f.hl_plan(0, 0.0, (1.5, 0.8, 0.0), 0.0, 2.0)
+    t = 0.0
+    for _ in range(300):
+        t += 0.01
+        f.step(t, 0.01)
+    assert f.motors[0]
+    np.testing.assert_allclose(f.p[0], (0.3, -0.2, 0.0), atol=1e-6)
+    f.hl_plan(0, t, (0.3, -0.2, 0.5), 0.0, 2.0)
+    for _ in range(300):
+        t += 0.01
+        f.step(t, 0.01)
+    np.testing.assert_allclose(f.p[0], (0.3, -0.2, 0.5), atol=0.02)
+
+
+def test_planner_holds_the_end_of_a_piecewise_plan_at_rest():
+    """A plan of several pieces is evaluated piece by piece; past its end the setpoint is its end
+    point with zero velocity, even when the last piece ends moving."""
+    f = P.Fleet(np.random.default_rng(0))
+    for k in range(3):
+        f.add((k, 0.0, 0.0), 0.0, 4.1, 0.0, 0.0)
+    c = np.zeros((2, 4, 8))
+    c[0, 0, 1] = 1.0                      # x = t for 1 s
+    c[1, 0, :2] = (1.0, 2.0)              # then x = 1 + 2 t for 0.5 s (ends at 2, moving)
+    f.hl_set(1, 10.0, c, np.array([1.0, 0.5]))
+    p, v, _ = f.hl_eval(10.5)
+    assert (p[1, 0], v[1, 0]) == pytest.approx((0.5, 1.0))
+    p, v, _ = f.hl_eval(11.25)
+    assert (p[1, 0], v[1, 0]) == pytest.approx((1.5, 2.0))
+    p, v, _ = f.hl_eval(12.0)
+    assert (p[1, 0], v[1, 0]) == pytest.approx((2.0, 0.0))
+    assert f.hl_c.shape[:2] == (3, 2)     # one array for all drones, grown to the longest plan

@@ -18,7 +18,9 @@ import struct
 import numpy as np
 
 from crazyflock.radio import console as C
+from crazyflock.radio import memory as M
 from crazyflock.radio import toc as T
+from crazyflock.radio import trajectory as TR
 from crazyflock.radio.physics import G, HL_FLYING, HL_LANDING
 
 log = logging.getLogger(__name__)
@@ -33,6 +35,9 @@ LOG_MAX_BLOCKS = 16
 LOG_MAX_OPS = 128
 LOG_MAX_LEN = 26
 ESTOP_WDT_S = 1.0
+N_TRAJECTORIES = 10            # NUM_TRAJECTORY_DEFINITIONS
+TRAJ_POLY4D, TRAJ_COMPRESSED = 0, 1
+LH_PERSIST_DATA = 11           # localization generic channel
 
 
 def header(port: int, channel: int) -> int:
@@ -81,6 +86,9 @@ class Firmware:
         self.boot_log_sent = False
         self.blocks: dict[int, _Block] = {}
         self.group_mask = 0
+        self.address = address
+        self.mem_service = None     # memory handlers, built on first use of port 4
+        self.trajectories: list[tuple[int, int, int] | None] = [None] * N_TRAJECTORIES
         self.thrust_unlocked = False
         self.setpoints = 0          # low-level setpoint packets received (for benchmarks)
 
@@ -164,11 +172,22 @@ class Firmware:
             elif cmd == 2:
                 self._recover()
 
+    # ---------------------------------------------------------------- memory
+    @property
+    def memory(self) -> M.DroneStore:
+        """The drone's memory contents, kept on its radio record (outlives reconnects and this
+        object: a reboot builds a new Firmware and calls DroneStore.reboot)."""
+        d = self.sim.drones[self.i]
+        if d.memory is None:
+            d.memory = M.DroneStore(d.uri)
+        return d.memory
+
     def _mem(self, ch, data):
-        if ch == 0 and data and data[0] == 1:     # number of memories: none emulated
-            self.emit(P_MEM, 0, bytes([1, 0]))
-        elif ch == 0 and data and data[0] == 2:
-            self.emit(P_MEM, 0, bytes([2, data[1] if len(data) > 1 else 0]))
+        if self.mem_service is None:
+            self.mem_service = M.MemoryService(self.memory, self.address)
+        reply = self.mem_service.handle(ch, bytes(data))
+        if reply is not None:
+            self.emit(P_MEM, *reply)
 
     # --------------------------------------------------------------- TOCs
     def _toc(self, port, data, n, crc, item_fn):
@@ -374,7 +393,8 @@ class Firmware:
         self.params[idx] = value
         f, i, name = self.f, self.i, p.full
         if name == "kalman.resetEstimation" and value:
-            f.reset_t[i] = t
+            init = [self.params[T.PARAM_INDEX["kalman.initial" + a]] for a in ("X", "Y", "Z", "Yaw")]
+            f.reset_estimate(i, t, init[:3], math.degrees(init[3]))
         elif name == "stabilizer.stop":
             f.stab_stop[i] = bool(value)
         elif name in ("posCtlPid.xKp", "posCtlPid.yKp"):
@@ -479,40 +499,124 @@ class Firmware:
         self.emit(P_HL, 0, reply)
 
     def _hl_command(self, data, t) -> int:
-        f, i = self.f, self.i
-        cmd = data[0]
-        body = data[1:]
+        """crtp_commander_high_level.c: decode one command and return its result code."""
+        cmd, body = data[0], data[1:]
         if cmd == 0:                       # set group mask
             self.group_mask = body[0]
             return 0
-        if cmd == 6:                       # define trajectory: accepted, not flown
-            return 0 if body[0] < 10 else errno.ENOEXEC
-        if cmd not in (1, 2, 3, 4, 7, 8, 12):
-            return errno.ENOEXEC           # trajectories, spiral: not emulated
+        if cmd == 6:                       # define trajectory: id, location, type, offset, n
+            tid, location, kind, offset, n = struct.unpack("<BBBIB", body[:8])
+            if tid >= N_TRAJECTORIES:
+                return errno.ENOEXEC
+            self.trajectories[tid] = (location, kind, offset, n)
+            return 0
+        handler = _HL_COMMANDS.get(cmd)
+        if handler is None:
+            return errno.ENOEXEC
         group = body[0]
         if group != 0 and not (group & self.group_mask):
             return 0
-        if cmd == 3:                       # stop: motors off
-            f.hl_stop(i)
-        elif cmd in (7, 8):                # takeoff_2 / land_2: group, height, yaw, useCurrentYaw, T
-            _, height, yaw, use_current, dur = struct.unpack("<BffBf", body[:14])
-            return self._takeoff_land(t, cmd == 8, height, None if use_current else math.degrees(yaw), dur)
-        elif cmd in (1, 2):                # legacy takeoff / land: group, height, duration
-            _, height, dur = struct.unpack("<Bff", body[:9])
-            return self._takeoff_land(t, cmd == 2, height, None, dur)
-        elif cmd in (4, 12):               # go_to (v1 / v2 with linear flag)
-            if cmd == 4:
-                _, rel, x, y, z, yaw, dur = struct.unpack("<BBfffff", body[:22])
-            else:
-                _, rel, _linear, x, y, z, yaw, dur = struct.unpack("<BBBfffff", body[:23])
-            target = np.array([x, y, z])   # allowed in any planner state (planner.c)
-            yaw_deg = math.degrees(yaw)
-            if rel:
-                cur = f.hl_current(i, t)
-                target = target + cur[:3]
-                yaw_deg += cur[3]
-            f.hl_plan(i, t, target, yaw_deg, dur)
+        return handler(self, body, t)
+
+    def _hl_stop(self, body, t):
+        self.f.hl_stop(self.i)
         return 0
+
+    def _hl_takeoff_land(self, body, t, landing, legacy):
+        if legacy:                         # group, height, duration
+            _, height, dur = struct.unpack("<Bff", body[:9])
+            yaw_deg = None
+        else:                              # group, height, yaw, useCurrentYaw, duration
+            _, height, yaw, use_current, dur = struct.unpack("<BffBf", body[:14])
+            yaw_deg = None if use_current else math.degrees(yaw)
+        return self._takeoff_land(t, landing, height, yaw_deg, dur)
+
+    def _hl_with_velocity(self, body, t, landing):
+        """takeoff / land with velocity: group, height, relative, yaw, useCurrentYaw, velocity."""
+        _, height, rel, yaw, use_current, vel = struct.unpack("<BfBfBf", body[:15])
+        z = self.f.hl_current(self.i, t)[2]
+        if rel:
+            height = z - height if landing else z + height
+        if vel <= 0:
+            vel = self._param_value("hlCommander.vland" if landing else "hlCommander.vtoff", 0.5)
+        return self._takeoff_land(t, landing, height, None if use_current else math.degrees(yaw),
+                                  abs(height - z) / max(vel, 1e-3))
+
+    def _hl_go_to(self, body, t, v2):
+        """go_to (v1; v2 with the linear flag), allowed in any planner state (planner.c)."""
+        if v2:
+            _, rel, linear, x, y, z, yaw, dur = struct.unpack("<BBBfffff", body[:23])
+        else:
+            _, rel, x, y, z, yaw, dur = struct.unpack("<BBfffff", body[:22])
+            linear = 0
+        f, i = self.f, self.i
+        target = np.array([x, y, z])
+        yaw_deg = math.degrees(yaw)
+        if rel:
+            cur = f.hl_current(i, t)
+            target = target + cur[:3]
+            yaw_deg += cur[3]
+        f.hl_plan(i, t, target, yaw_deg, dur, linear=bool(linear))
+        return 0
+
+    def _hl_spiral(self, body, t):
+        """spiral: group, sideways, clockwise, angle, r0, rF, ascent, duration (plan_spiral_from:
+        from the last setpoint's position and yaw, in any planner state)."""
+        _, sideways, clockwise, angle, r0, rf, dz, dur = struct.unpack("<BBBfffff", body[:23])
+        cur = self.f.hl_current(self.i, t)
+        c = TR.spiral(cur[:3], cur[3], bool(sideways), bool(clockwise), angle, r0, rf, dz, dur)
+        self.f.hl_set(self.i, t, c[None], np.array([max(float(dur), 1e-3)]))
+        return 0
+
+    def _hl_start_trajectory(self, body, t, v2):
+        if v2:                             # group, relativePosition, relativeYaw, reversed, id, scale
+            _, rel, rel_yaw, rev, tid, scale = struct.unpack("<BBBBBf", body[:9])
+        else:                              # group, relative, reversed, id, scale
+            _, rel, rev, tid, scale = struct.unpack("<BBBBf", body[:8])
+            rel_yaw = 0
+        return self._start_trajectory(t, bool(rel), bool(rel_yaw), bool(rev), tid, scale)
+
+    def _start_trajectory(self, t, rel, rel_yaw, rev, tid, scale) -> int:
+        """Fly a defined trajectory from the trajectory memory. Like the firmware: an undefined id
+        or location is a no-op answered 0, a compressed one only runs forward at scale 1 (else
+        ENOEXEC). Where the firmware would read past its memory or divide by a zero time scale
+        the twin answers ENOEXEC and does not fly."""
+        if tid >= N_TRAJECTORIES or self.trajectories[tid] is None:
+            return 0
+        location, kind, offset, n = self.trajectories[tid]
+        if location != 1 or kind not in (TRAJ_POLY4D, TRAJ_COMPRESSED):
+            return 0
+        mem = self.memory.traj
+        if kind == TRAJ_COMPRESSED:
+            if scale != 1 or rev:
+                return errno.ENOEXEC
+            plan = TR.load_compressed(mem, offset)
+            rel_yaw = False
+        else:
+            plan = TR.load_poly4d(mem, offset, n)
+            if plan is not None and not (math.isfinite(scale) and scale > 0):
+                plan = None
+            if plan is not None:
+                plan = TR.stretch(*plan, scale)
+                if rev:
+                    plan = TR.reverse(*plan)
+                    rel_yaw = False        # piecewise_eval_reversed shifts, never rotates
+        if plan is None:
+            return errno.ENOEXEC
+        c, d = plan
+        shift, rot = np.zeros(3), 0.0
+        if rel:                            # shifted so that it starts at the last setpoint
+            start = self.f.hl_current(self.i, t)
+            first = TR.evaluate(c[:1], np.zeros(1))[0][0]
+            shift = start[:3] - first[:3]
+            if rel_yaw:
+                rot = float(TR.wrap_deg(start[3] - first[3]))
+        self.f.hl_set(self.i, t, TR.transform(c, shift, rot), d)
+        return 0
+
+    def _param_value(self, name, default):
+        idx = T.PARAM_INDEX.get(name)
+        return float(self.params[idx]) if idx is not None else default
 
     def _takeoff_land(self, t, landing, height, yaw_deg, dur) -> int:
         """planner.c: takeoff only from a stopped planner, land from anything but landing."""
@@ -544,7 +648,7 @@ class Firmware:
 
     def _recover(self) -> bool:
         f, i = self.f, self.i
-        if f.locked[i]:
+        if f.locked[i] or f.tumbled[i]:    # supervisor.c: no crash recovery while tumbled
             return False
         was = bool(f.crashed[i])
         f.crashed[i] = False
@@ -579,6 +683,27 @@ class Firmware:
                 self.emergency_stop()
             elif data[0] == 4:
                 self.f.estop_wdt[self.i] = t + ESTOP_WDT_S
+            elif data[0] == LH_PERSIST_DATA and len(data) >= 5:
+                geo, calib = struct.unpack("<HH", bytes(data[1:5]))
+                ok = self.memory.persist_lighthouse(geo, calib)
+                self.emit(P_LOC, 1, bytes([LH_PERSIST_DATA, int(ok)]))
+
+
+# high-level commander commands with a group mask, by command byte (crtp_commander_high_level.c)
+_HL_COMMANDS = {
+    1: lambda fw, b, t: fw._hl_takeoff_land(b, t, landing=False, legacy=True),
+    2: lambda fw, b, t: fw._hl_takeoff_land(b, t, landing=True, legacy=True),
+    3: Firmware._hl_stop,
+    4: lambda fw, b, t: fw._hl_go_to(b, t, v2=False),
+    5: lambda fw, b, t: fw._hl_start_trajectory(b, t, v2=False),
+    7: lambda fw, b, t: fw._hl_takeoff_land(b, t, landing=False, legacy=False),
+    8: lambda fw, b, t: fw._hl_takeoff_land(b, t, landing=True, legacy=False),
+    9: lambda fw, b, t: fw._hl_with_velocity(b, t, landing=False),
+    10: lambda fw, b, t: fw._hl_with_velocity(b, t, landing=True),
+    11: Firmware._hl_spiral,
+    12: lambda fw, b, t: fw._hl_go_to(b, t, v2=True),
+    13: lambda fw, b, t: fw._hl_start_trajectory(b, t, v2=True),
+}
 
 
 def _yaw_from_compressed_quat(comp: int) -> float:

@@ -26,6 +26,7 @@ from crazyflock.radio import toc as T
 from crazyflock.radio.console import EventWatch
 from crazyflock.radio.faults import FaultConfig
 from crazyflock.radio.firmware import Firmware
+from crazyflock.radio.memory import DroneStore
 from crazyflock.radio.physics import HL_FLYING, HL_IDLE, HL_LANDING, HL_STOPPED, LOW_BATTERY_V, Fleet, warm_up
 
 log = logging.getLogger(__name__)
@@ -120,6 +121,7 @@ class _Drone:
     tx: int = 0
     rx_total: int = 0      # uplink packets the firmware handled
     tx_total: int = 0      # downlink packets it sent (before downlink loss)
+    memory: DroneStore | None = None   # EEPROM, 1-wire, trajectory and Lighthouse memories
     stored_params: dict = field(default_factory=dict)   # persistent params: survive reboot()
 
 
@@ -262,7 +264,8 @@ class MockRadio:
                         yaw=float(f.yaw[i]), armed=bool(f.armed[i]), flying=bool(f.flying[i]),
                         locked=bool(f.locked[i]), motors_on=bool(f.motors[i]),
                         crashed=bool(f.crashed[i]), battery_v=float(f.vbat[i]),
-                        est_pos=tuple(float(x) for x in f.est_p[i]))
+                        est_pos=tuple(float(x) for x in f.est_p[i]), tumbled=bool(f.tumbled[i]),
+                        t=float(f.t))
 
     def reboot(self, uri: str) -> None:
         """Power-cycle a drone: supervisor unlocked, params and log blocks back to defaults (persistent
@@ -270,8 +273,10 @@ class MockRadio:
         with self._lock:
             d = self._drone(uri)
             i, f = d.index, self.f
-            f.locked[i] = f.crashed[i] = False
+            f.locked[i] = f.crashed[i] = f.tumbled[i] = False
             f.armed[i] = f.auto_arm[i]
+            if d.memory is not None:
+                d.memory.reboot()
             f.hl_state[i] = HL_IDLE
             f.ll_time[i], f.ll_prio[i], f.ll_expire[i] = -math.inf, False, -math.inf
             f.estop_wdt[i] = math.inf
@@ -536,6 +541,7 @@ class MockRadio:
                 | f.auto_arm.astype(int) << 2
                 | self.can_fly().astype(int) << 3
                 | f.flying.astype(int) << 4
+                | f.tumbled.astype(int) << 5
                 | f.locked.astype(int) << 6
                 | f.crashed.astype(int) << 7
                 | (f.use_hl & hl_run).astype(int) << 8

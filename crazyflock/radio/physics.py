@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from crazyflock.radio import trajectory as TR
+
 G = 9.81
 TAU_ATT = 0.04          # s, attitude loop as a lag on acceleration
 DRAG = 0.15             # 1/s, linear aerodynamic drag
@@ -21,6 +23,7 @@ AZ_MAX = 0.9 * G        # CF2.1 thrust-to-weight ~1.9
 AZ_MIN = -0.7 * G       # min thrust (motors idling) cannot pull down at a full g
 YAW_KP = 3.0            # 1/s, yaw angle loop
 YAW_RATE_MAX = 200.0    # deg/s
+LIFTOFF_ACC = 0.3       # m/s^2 of net thrust a drone standing on the floor needs to leave it
 CRASH_SPEED = 3.0       # m/s, vertical impact that trips is_crashed (a ~0.5 m drop: likely to tumble)
 VAR_SETTLE_TAU = 0.12   # s, kalman position variance settling after resetEstimation
 VAR_RESET = 1.0         # m^2, variance right after a reset
@@ -34,25 +37,8 @@ LOW_BATTERY_V = 3.1     # open-circuit voltage a low_battery fault drops to
 HL_IDLE, HL_FLYING, HL_LANDING, HL_STOPPED = 0, 1, 2, 3
 
 
-def wrap_deg(a):
-    return (a + 180.0) % 360.0 - 180.0
-
-
-def _poly7(p0, v0, a0, pf, T):
-    """Coefficients (.., 8) of the 7th-order polynomial the firmware planner uses for go_to:
-    start at (p0, v0, a0, jerk 0), arrive at pf at rest (v = a = jerk = 0) after T seconds."""
-    T = max(float(T), 1e-3)
-    rows = []
-    for t in (0.0, T):
-        for d in range(4):
-            row = np.zeros(8)
-            for k in range(d, 8):
-                row[k] = math.factorial(k) / math.factorial(k - d) * t ** (k - d)
-            rows.append(row)
-    A = np.array(rows)
-    z = np.zeros_like(p0)
-    rhs = np.stack([p0, v0, a0, z, pf, z, z, z], axis=0)  # (8, axes)
-    return np.linalg.solve(A, rhs).T                       # (axes, 8)
+wrap_deg = TR.wrap_deg
+CONTACT_DIST = 0.1      # m, centre distance at which two Crazyflies' propellers touch: both crash
 
 
 class Fleet:
@@ -100,13 +86,18 @@ class Fleet:
         self.ll_yaw, self.ll_yawrate = f1(), f1()
         # high-level planner
         self.hl_state = np.zeros(0, int)
-        self.hl_c = np.zeros((0, 4, 8))
-        self.hl_t0, self.hl_T = f1(), f1()
+        self.hl_c = np.zeros((0, 1, 4, TR.ORDER))   # (N, P, axis, coefficient): P pieces each
+        self.hl_end = np.zeros((0, 1))            # piece end times after hl_t0 (inf: unused)
+        self.hl_t0, self.hl_T = f1(), f1()        # plan start and total duration
         self.hl_fresh = b1()          # planner state valid to start the next segment from
         # what the commander chose this tick (for log vars / supervisor bits)
         self.cmd_p, self.cmd_v = f3(), f3()
         self.use_hl, self.level = b1(), b1()
         self.estop_wdt = f1()         # emergency-stop watchdog deadline (inf: off)
+        self.tumbled = b1()           # knocked over by a drone-drone contact (until reboot)
+        self.est_bias = f3()          # estimate - truth right after a reset (kalman.initial*)
+        self.est_yaw_bias = f1()
+        self.t = 0.0                  # simulated time of the state (the last step)
 
     # ------------------------------------------------------------------ drones
     def add(self, pos, yaw, battery_v, noise, t, auto_arm=False) -> int:
@@ -132,9 +123,12 @@ class Fleet:
             ("ll_posxy", False), ("ll_posz", False), ("ll_att", False),
             ("ll_p", np.zeros(3)), ("ll_v", np.zeros(3)), ("ll_a", np.zeros(3)),
             ("ll_yawabs", False), ("ll_yaw", 0.0), ("ll_yawrate", 0.0),
-            ("hl_state", HL_IDLE), ("hl_c", np.zeros((4, 8))), ("hl_t0", 0.0), ("hl_T", 0.0),
+            ("hl_state", HL_IDLE), ("hl_c", np.zeros(self.hl_c.shape[1:])),
+            ("hl_end", np.r_[0.0, np.full(self.hl_end.shape[1] - 1, math.inf)]),
+            ("hl_t0", 0.0), ("hl_T", 0.0),
             ("hl_fresh", False), ("cmd_p", p), ("cmd_v", np.zeros(3)), ("use_hl", False),
-            ("level", False), ("estop_wdt", math.inf),
+            ("level", False), ("estop_wdt", math.inf), ("tumbled", False),
+            ("est_bias", np.zeros(3)), ("est_yaw_bias", 0.0),
         ]:
             grow(name, val)
         self.armed[i] = auto_arm
@@ -160,37 +154,61 @@ class Fleet:
         self.ll_expire[i] = t + remain_valid_s
 
     def hl_eval(self, t, idx=None):
-        """Planner position / velocity / acceleration at time t: (N, 4) each (x, y, z, yaw)."""
+        """Planner position / velocity / acceleration at time t: (N, 4) each (x, y, z, yaw).
+        Past the plan's end it holds the end point at rest (pptraj piecewise_eval)."""
         c = self.hl_c if idx is None else self.hl_c[idx]
+        end = self.hl_end if idx is None else self.hl_end[idx]
         t0 = self.hl_t0 if idx is None else self.hl_t0[idx]
         T = self.hl_T if idx is None else self.hl_T[idx]
-        tau = np.clip(t - t0, 0.0, T)[:, None]
-        k = np.arange(8.0)
-        pw = tau ** k                                         # (N, 8)
-        dpw = k * np.concatenate([np.zeros_like(tau), pw[:, :-1]], axis=1)
-        ddpw = k * (k - 1) * np.concatenate([np.zeros((len(tau), 2)), pw[:, :-2]], axis=1)
-        return (np.einsum("nak,nk->na", c, pw), np.einsum("nak,nk->na", c, dpw),
-                np.einsum("nak,nk->na", c, ddpw))
-
-    def hl_plan(self, i, t, target_xyz, target_yaw_deg, duration, landing=False):
-        """Start a smooth segment from the planner's state (or the measured state) to a target."""
-        if self.hl_fresh[i] and self.hl_state[i] in (HL_FLYING, HL_LANDING):
-            p, v, a = (x[0] for x in self.hl_eval(t, [i]))
+        tau = np.minimum(np.maximum(t - t0, 0.0), T)
+        if c.shape[1] == 1:
+            p, v, a = TR.evaluate(c[:, 0], tau)
         else:
-            p = np.r_[self.est_p[i], self.yaw[i]]
-            v = np.r_[self.v[i], 0.0]
-            a = np.zeros(4)
-        goal = np.r_[np.asarray(target_xyz, float), p[3] + wrap_deg(target_yaw_deg - p[3])]
-        self.hl_c[i] = _poly7(p, v, a, goal, duration)
-        self.hl_t0[i], self.hl_T[i] = t, max(float(duration), 1e-3)
+            k = np.minimum((end < tau[:, None]).sum(axis=1), c.shape[1] - 1)
+            rows = np.arange(len(k))
+            start = np.where(k > 0, end[rows, np.maximum(k - 1, 0)], 0.0)
+            p, v, a = TR.evaluate(c[rows, k], tau - start)
+        done = (t - t0 >= T)[:, None]
+        return p, np.where(done, 0.0, v), np.where(done, 0.0, a)
+
+    def hl_set(self, i, t, c, d, landing=False):
+        """Start drone i on the plan of pieces c (P, 4, 8) with durations d (P,) at time t."""
+        P = len(d)
+        if P > self.hl_c.shape[1]:
+            grow = P - self.hl_c.shape[1]
+            self.hl_c = np.concatenate([self.hl_c, np.zeros((self.n, grow, 4, TR.ORDER))], axis=1)
+            self.hl_end = np.concatenate([self.hl_end, np.full((self.n, grow), math.inf)], axis=1)
+        self.hl_c[i] = 0.0
+        self.hl_c[i, :P] = c
+        self.hl_end[i] = math.inf
+        self.hl_end[i, :P] = np.cumsum(d)
+        self.hl_t0[i], self.hl_T[i] = t, float(np.sum(d))
         self.hl_state[i] = HL_LANDING if landing else HL_FLYING
         self.hl_fresh[i] = True
 
+    def hl_start(self, i, t):
+        """Planner state (pos, vel, acc; (4,) each) a new segment starts from: the running
+        plan's, or the measured state (at rest in acceleration) when the planner is stopped."""
+        if self.hl_fresh[i] and self.hl_state[i] in (HL_FLYING, HL_LANDING):
+            return tuple(x[0] for x in self.hl_eval(t, [i]))
+        return np.r_[self.est_p[i], self.yaw[i]], np.r_[self.v[i], 0.0], np.zeros(4)
+
+    def hl_plan(self, i, t, target_xyz, target_yaw_deg, duration, landing=False, linear=False):
+        """Start a smooth segment from the planner's state (or the measured state) to a target,
+        at rest there; `linear`: constant velocity instead (go_to's linear flag)."""
+        p, v, a = self.hl_start(i, t)
+        goal = np.r_[np.asarray(target_xyz, float), p[3] + wrap_deg(target_yaw_deg - p[3])]
+        T = max(float(duration), 1e-3)
+        if linear:
+            v = vf = (goal - p) / T
+            a = np.zeros(4)
+        else:
+            vf = np.zeros(4)
+        self.hl_set(i, t, TR.poly7(p, v, a, goal, vf, np.zeros(4), T)[None], np.array([T]), landing)
+
     def hl_current(self, i, t):
         """Planner position (x, y, z, yaw) to start takeoff/land/relative go_to from."""
-        if self.hl_fresh[i] and self.hl_state[i] in (HL_FLYING, HL_LANDING):
-            return self.hl_eval(t, [i])[0][0]
-        return np.r_[self.est_p[i], self.yaw[i]]
+        return self.hl_start(i, t)[0]
 
     def hl_stop(self, i):
         self.hl_state[i] = HL_STOPPED
@@ -253,18 +271,45 @@ class Fleet:
                    self.vmax_xy, self.vmax_z, self.tilt_max, dt / substeps, substeps)
         self.flying = motors & ((self.p[:, 2] > 0.01) | (self.v[:, 2] > 0.05))
         self.cmd_p, self.cmd_v = p_ref, v_ref
+        self.t = t
+        if self.n > 1:
+            self._contacts()
         self._estimate(t)
         self._battery(t, dt)
+
+    def _contacts(self):
+        """Propellers of two drones closer than CONTACT_DIST touch: both crash and tumble
+        (a resting pair on the floor does not count)."""
+        d = self.p[:, None, :] - self.p[None, :, :]
+        close = np.einsum("ijk,ijk->ij", d, d) < CONTACT_DIST ** 2
+        np.fill_diagonal(close, False)
+        active = self.motors | (self.p[:, 2] > 0.0)
+        hit = (close & (active[:, None] | active[None, :])).any(axis=1)
+        if np.any(hit):
+            self.crashed |= hit
+            self.tumbled |= hit
+
+    def reset_estimate(self, i, t, initial_xyz, initial_yaw_deg):
+        """kalman.resetEstimation: the estimate restarts at kalman.initialX/Y/Z/Yaw and
+        converges to the Lighthouse measurement as the variances settle."""
+        self.reset_t[i] = t
+        self.est_bias[i] = np.asarray(initial_xyz, float) - self.p[i]
+        self.est_yaw_bias[i] = wrap_deg(initial_yaw_deg - self.yaw[i])
+
+    def est_yaw(self):
+        """Estimated yaw (deg): truth plus what is left of a reset's initialYaw offset."""
+        since = np.maximum(self.t - self.reset_t, 0.0)
+        return wrap_deg(self.yaw + self.est_yaw_bias * np.exp(-since / VAR_SETTLE_TAU))
 
     def _estimate(self, t):
         ok = ~self.lh_out
         noise = self.rng.standard_normal((self.n, 6)) * self.noise[:, None]
-        est_p = self.p + noise[:, :3]
+        since = np.maximum(t - self.reset_t, 0.0)[:, None]
+        est_p = self.p + self.est_bias * np.exp(-since / VAR_SETTLE_TAU) + noise[:, :3]
         est_v = self.v + 3.0 * noise[:, 3:]
         self.est_p = np.where(ok[:, None], est_p, self.est_p)
         self.est_v = np.where(ok[:, None], est_v, self.est_v)
         ss = np.maximum(self.noise ** 2, 1e-8)[:, None] * np.array([1.0, 1.0, 1.5])
-        since = np.maximum(t - self.reset_t, 0.0)[:, None]
         settle = ss + (VAR_RESET - ss) * np.exp(-since / VAR_SETTLE_TAU)
         out_for = np.maximum(t - self.lh_out_t, 0.0)[:, None]
         self.var = np.where(ok[:, None], settle, settle + VAR_DROPOUT_RATE * out_for ** 2)
@@ -332,7 +377,12 @@ def integrate_numpy(p, v, acc, yaw, yawrate, crashed, est_p, motors, posxy, posz
         acc[:] = np.where(motors[:, None], acc, np.array([0.0, 0.0, -G]))
         grounded = p[:, 2] <= 0.0
         acc[:, 2] = np.where(grounded & (acc[:, 2] < 0), 0.0, acc[:, 2])
+        # resting on the floor (thrust does not clearly lift it): the floor and friction hold
+        # it where it stands, it cannot tilt
+        held = grounded & (acc[:, 2] < LIFTOFF_ACC) & (v[:, 2] >= 0.0)   # (not an impact)
+        acc[held, :2] = 0.0
         v += (acc - DRAG * v) * h
+        v[held] = 0.0
         p += v * h
         below = p[:, 2] <= 0.0
         if np.any(below):
@@ -389,8 +439,11 @@ def _integrate_loop(p, v, acc, yaw, yawrate, crashed, est_p, motors, posxy, posz
                 acc[i, 0], acc[i, 1], acc[i, 2] = 0.0, 0.0, -G
             if p[i, 2] <= 0.0 and acc[i, 2] < 0.0:
                 acc[i, 2] = 0.0
+            held = p[i, 2] <= 0.0 and acc[i, 2] < LIFTOFF_ACC and v[i, 2] >= 0.0
+            if held:
+                acc[i, 0], acc[i, 1] = 0.0, 0.0
             for k in range(3):
-                v[i, k] += (acc[i, k] - DRAG * v[i, k]) * h
+                v[i, k] = 0.0 if held else v[i, k] + (acc[i, k] - DRAG * v[i, k]) * h
                 p[i, k] += v[i, k] * h
             if p[i, 2] <= 0.0:
                 if v[i, 2] < -CRASH_SPEED:

@@ -105,7 +105,7 @@ def _log_models() -> dict[str, Callable]:
     yaw = lambda s: s.f.yaw  # noqa: E731
     add("stateEstimate", "roll", roll)
     add("stateEstimate", "pitch", pitch)
-    add("stateEstimate", "yaw", yaw)
+    add("stateEstimate", "yaw", lambda s: s.f.est_yaw())                  # kalman.initialYaw on reset
     for i, a in enumerate(("qx", "qy", "qz", "qw")):
         add("stateEstimate", a, lambda s, i=i: s.f.quaternion()[:, i])
     for k, i in zip(("q0", "q1", "q2", "q3"), (3, 0, 1, 2)):                 # kalman: w x y z
@@ -139,11 +139,14 @@ def _log_models() -> dict[str, Callable]:
     add("supervisor", "accNorm", lambda s: np.linalg.norm(s.f.acc + [0.0, 0.0, 9.81], axis=1) / 9.81)
     add("sys", "canfly", lambda s: s.can_fly().astype(float))
     add("sys", "isFlying", lambda s: s.f.flying.astype(float))
+    add("sys", "isTumbled", lambda s: s.f.tumbled.astype(float))
     add("lighthouse", "status", lambda s: np.where(s.f.lh_out, 0.0, 2.0))
     for n in ("bsActive", "bsReceive"):
         add("lighthouse", n, lambda s: np.where(s.f.lh_out, 0.0, 3.0))
-    for n in ("bsAvailable", "bsCalVal", "bsGeoVal", "bsCalCon"):
+    for n in ("bsAvailable", "bsCalCon"):
         add("lighthouse", n, _const(3))
+    add("lighthouse", "bsGeoVal", lambda s: [d.fw.memory.lighthouse_valid("geo") for d in s.drones])
+    add("lighthouse", "bsCalVal", lambda s: [d.fw.memory.lighthouse_valid("calib") for d in s.drones])
     add("lighthouse", "posRt", lambda s: np.where(s.f.lh_out, 0.0, 120.0))
     add("lighthouse", "estBs0Rt", lambda s: np.where(s.f.lh_out, 0.0, 60.0))
     add("lighthouse", "estBs1Rt", lambda s: np.where(s.f.lh_out, 0.0, 60.0))
