@@ -399,7 +399,7 @@ def flight_blueprint(region, altitude: float, limits: dict, obstacles: bool = Tr
     d = max(2.5, 0.55 * span)          # the 3-D camera rides with the flock, this far behind
     persp = rrb.Spatial3DView(
         name=f"3-D view, follows the flock (arrows: velocity x {SETPOINT_ARROW_S:g} s)", origin="/world",
-        contents=["/world/**", "- /world/comm_range", "- /world/focus"], line_grid=grid,
+        contents=["/world/**", "- /world/comm_range"], line_grid=grid,   # focus stays: tracked
         spatial_information=info,
         eye_controls=rrb.EyeControls3D(position=(cx - 0.45 * d, cy - 0.8 * d, altitude + 0.5 * d),
                                        look_target=(cx, cy, altitude / 2), eye_up=(0.0, 0.0, 1.0),

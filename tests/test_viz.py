@@ -172,6 +172,29 @@ def test_nothing_policy_only_stays_drawn_after_landing(flight_rrd):
         assert any(last < t <= 3.0 for t in cleared_at(flight_rrd, ent)), ent
 
 
+def test_the_3d_view_follows_the_flock_centre(flight_rrd):
+    from rerun.chunk import RrdReader
+
+    r = RrdReader(str(flight_rrd))
+    by_view: dict[str, dict] = {}                # view id -> {component: value}
+    for c in r.stream(store=r.blueprints()[0]):
+        rb = c.to_record_batch()
+        view = "/".join(c.entity_path.split("/")[:3])
+        for name in ("EyeControls3D:tracking_entity", "ViewContents:query",
+                     "ViewBlueprint:display_name"):
+            if name in rb.schema.names:
+                by_view.setdefault(view, {})[name] = rb.column(name).to_pylist()[0]
+    persp = next(v for v in by_view.values()
+                 if v.get("ViewBlueprint:display_name", [""])[0].startswith("3-D view"))
+    assert persp["EyeControls3D:tracking_entity"] == ["/world/focus"]
+    assert "- /world/focus" not in persp["ViewContents:query"]        # tracked, so kept in view
+    focus = dict(rows(flight_rrd, "/world/focus", "Points3D:positions"))
+    assert np.allclose(focus[0.0], [[0.0, 0.2, 0.5]])      # both drones: the mean
+    assert np.allclose(focus[2.0], [[0.4, 0.0, 0.5]])      # cf02 dropped: cf01 alone
+    colors = {c for _, v in rows(flight_rrd, "/world/focus", "Points3D:colors") for c in v}
+    assert colors == {0}                                     # fully transparent
+
+
 def test_comm_range_circles_have_the_range(flight_rrd):
     t, strips = rows(flight_rrd, "/world/comm_range", "LineStrips3D:strips")[0]
     assert t == pytest.approx(1.0) and len(strips) == 2          # first flock tick: both drones

@@ -44,10 +44,14 @@ def main(argv=None) -> int:
     name = log.name.split("-")[-1] if args.log_dir else "six_obstacle"
     rrd, what = rrd_to_show(log, tmp)
     at = args.at if args.at is not None else mid_flock(log / "ticks.csv")
-    raw = tmp / "viewer.png"
-    viewer_screenshot(rrd, at, raw, args.size)
-    shot = shrink(raw, out / f"viz_{name}.png")
+    landed = last_tick(log / "ticks.csv") + 0.3
+    viewer_screenshots(rrd, [(at, tmp / "mid.png"), (landed, tmp / "landed.png")], args.size)
+    shot = shrink(tmp / "mid.png", out / f"viz_{name}.png")
     print(f"viewer: {shot} ({shot.stat().st_size // 1024} KB), {what} at flight_time {at:.1f} s")
+    shot = shrink(tmp / "landed.png", out / f"viz_{name}_landed.png", crop=(0.0, 0.0, 0.68, 0.78),
+                  scale=0.6)
+    print(f"viewer after landing (map and 3-D view): {shot} ({shot.stat().st_size // 1024} KB) at "
+          f"flight_time {landed:.1f} s")
     fig = tmp / "analyze.png"
     subprocess.run([str(BIN / "crazyflock"), "analyze", str(log), "--plot", str(fig)], check=True)
     fig_out = shrink(fig, out / f"analyze_{name}.png")
@@ -86,6 +90,11 @@ def _has_phases(rrd: Path) -> bool:
                for c in RrdReader(str(rrd)).stream())
 
 
+def last_tick(ticks_csv: Path) -> float:
+    with open(ticks_csv, newline="") as fh:
+        return max(float(r["t"]) for r in csv.DictReader(fh))
+
+
 def mid_flock(ticks_csv: Path) -> float:
     with open(ticks_csv, newline="") as fh:
         t = [float(r["t"]) for r in csv.DictReader(fh) if r["phase"] == "flock"]
@@ -100,8 +109,9 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def viewer_screenshot(rrd: Path, at: float, png: Path, size: str) -> None:
-    """Open `rrd` in a headless native viewer, put the time cursor at `at`, save the window."""
+def viewer_screenshots(rrd: Path, shots: list[tuple[float, Path]], size: str) -> None:
+    """Open `rrd` in a headless native viewer; for each (time, png): put the time cursor there,
+    save the window."""
 
     port = _free_port()
     viewer = subprocess.Popen([str(BIN / "rerun"), "--headless", "--window-size", size, "--renderer",
@@ -114,9 +124,16 @@ def viewer_screenshot(rrd: Path, at: float, png: Path, size: str) -> None:
             if not client.get_state().loading:
                 break
             time.sleep(0.5)
-        client.set_time("flight_time", duration=at, play_state="paused")
-        time.sleep(2.0)                            # a few frames: the views settle their layout
-        client.save_screenshot(str(png))
+        for at, png in shots:
+            client.set_time("flight_time", duration=at, play_state="paused")
+            time.sleep(2.0)                        # a few frames: the views settle their layout
+            for attempt in range(3):               # a software renderer on a busy CPU can be slow
+                try:
+                    client.save_screenshot(str(png))
+                    break
+                except TimeoutError:
+                    if attempt == 2:
+                        raise
     finally:
         viewer.terminate()
         viewer.wait(timeout=20)
@@ -138,11 +155,17 @@ def _connect(url: str, viewer: subprocess.Popen):
     raise SystemExit(f"no rerun viewer answered at {url}")
 
 
-def shrink(src: Path, dst: Path, colors: int = 256) -> Path:
-    """A palette PNG (screenshots of a UI have few colours): a fraction of the RGB file's size."""
+def shrink(src: Path, dst: Path, colors: int = 256, crop=None, scale: float = 1.0) -> Path:
+    """A palette PNG (screenshots of a UI have few colours): a fraction of the RGB file's size;
+    optionally a crop (fractions left, top, right, bottom) and a scale first."""
     from PIL import Image
 
     img = Image.open(src).convert("RGB")
+    if crop is not None:
+        w, h = img.size
+        img = img.crop((int(crop[0] * w), int(crop[1] * h), int(crop[2] * w), int(crop[3] * h)))
+    if scale != 1.0:
+        img = img.resize((int(img.size[0] * scale), int(img.size[1] * scale)), Image.LANCZOS)
     img.quantize(colors=colors, method=Image.Quantize.MEDIANCUT).save(dst, optimize=True)
     return dst
 
