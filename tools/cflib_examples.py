@@ -6,11 +6,13 @@ DIR defaults to the `examples/` folder that the installed cflib wheel ships into
 This process serves the drones exactly as `crazyflock sitl` does (MockRadio + SitlServer on
 udp://127.0.0.1:19850+i), so that it can also record their ground truth. Each example runs in its
 own subprocess, in a scratch directory (they write ./cache), with only its URI changed, through
-the CFLIB_URI environment variable cflib's uri_helper reads. A script that takes its URIs from
-neither (a hard-coded list) or waits for keyboard input is reported as not runnable unmodified and
-is not started. Per script it prints: exit status, wall time, what the drone did (highest point,
-horizontal path length, where it ended, armed / crashed / locked at the end) and the last line
-the script printed.
+the CFLIB_URI environment variable cflib's uri_helper reads. A script that waits for keyboard
+input is not started. A script whose radio:// URIs are hard-coded cannot reach a UDP drone
+unmodified; it is run instead, still unmodified, in a child interpreter that first installs the
+in-process mock driver with one drone per URI it names (1 m apart on a square), which is how the
+twin serves a radio:// URI. Per script it prints: exit status, wall time, what each drone did
+(highest point, horizontal path length, where it ended, armed / crashed / locked at the end) and
+the last line the script printed.
 """
 
 from __future__ import annotations
@@ -39,14 +41,74 @@ def default_examples() -> Path:
     return Path(cflib.__file__).resolve().parents[1] / "examples"
 
 
+def hard_coded_uris(text: str) -> list[str]:
+    """The radio:// URIs of a script that offers no env var / option for its URI ([] if it does)."""
+    return [] if "uri_from_env" in text else re.findall(r"'(radio://[^']+)'", text)
+
+
 def why_not_runnable(text: str) -> str | None:
-    """Reason a script cannot run unmodified against a UDP URI, or None."""
-    if "uri_from_env" not in text:
-        uris = re.findall(r"'(radio://[^']+)'", text)
-        return f"URIs hard-coded ({len(uris)} radio:// URIs), no env var or option to change them"
+    """Reason a script cannot run unattended at all, or None."""
     if "input(" in text:
         return "waits for keyboard input (interactive measurement procedure)"
+    if "uri_from_env" not in text and not hard_coded_uris(text):
+        return "names no URI this tool can serve"
     return None
+
+
+BOOTSTRAP = """
+import json, runpy, sys, threading
+sys.path.insert(0, {root!r})
+from crazyflock.radio import MockRadio
+script, layout = sys.argv[1], json.loads(sys.argv[2])
+radio = MockRadio(seed=0)
+for uri, x, y in layout:
+    radio.add_drone(uri, position=(x, y, 0.0))
+radio.install()                      # before the script's init_drivers(): the mock stays first
+stats = {{u: [0.0, 0.0, radio.true_state(u)] for u, _, _ in layout}}
+stop = threading.Event()
+def track():
+    while not stop.wait(0.02):
+        for u, st in stats.items():
+            s = radio.true_state(u)
+            (x0, y0, _), (x1, y1, z1) = st[2]["pos"], s["pos"]
+            st[0] = max(st[0], z1); st[1] += ((x1 - x0) ** 2 + (y1 - y0) ** 2) ** 0.5; st[2] = s
+threading.Thread(target=track, daemon=True).start()
+sys.argv = [script]
+try:
+    runpy.run_path(script, run_name="__main__")
+finally:
+    stop.set()
+    out = {{u: dict(zmax=st[0], path=st[1], end=st[2]["pos"], armed=st[2]["armed"],
+               crashed=st[2]["crashed"], locked=st[2]["locked"]) for u, st in stats.items()}}
+    print("GROUND_TRUTH " + json.dumps(out), flush=True)
+"""
+
+
+def run_in_process(script: Path, uris: list[str], timeout) -> dict:
+    """Run `script` unmodified in a child interpreter whose cflib has the mock driver installed."""
+    import json
+    layout = [[u, (-0.5, 0.5, 0.5, -0.5)[k % 4] + 2.0 * (k // 4), (0.5, 0.5, -0.5, -0.5)[k % 4]]
+              for k, u in enumerate(uris)]
+    code = BOOTSTRAP.format(root=str(Path(__file__).resolve().parents[1]))
+    t0 = time.monotonic()
+    with tempfile.TemporaryDirectory() as cwd:
+        try:
+            p = subprocess.run([sys.executable, "-c", code, str(script), json.dumps(layout)], cwd=cwd,
+                               capture_output=True, text=True, timeout=timeout,
+                               env=dict(os.environ, PYTHONUNBUFFERED="1"))
+            rc, out = p.returncode, p.stdout + p.stderr
+        except subprocess.TimeoutExpired as e:
+            rc = "timeout"
+            out = ((e.stdout or b"").decode(errors="replace") + (e.stderr or b"").decode(errors="replace"))
+    truth = {}
+    lines = []
+    for ln in out.strip().splitlines():
+        if ln.startswith("GROUND_TRUTH "):
+            truth = json.loads(ln[len("GROUND_TRUTH "):])
+        elif ln.strip() and "Could not save cache" not in ln:
+            lines.append(ln)
+    return dict(rc=rc, wall=time.monotonic() - t0, truth=truth, last=lines[-1][:160] if lines else "",
+                lines=len(lines))
 
 
 class Track:
@@ -117,9 +179,22 @@ def main(argv=None) -> int:
     try:
         for s in scripts:
             name = str(s.relative_to(root))
-            reason = why_not_runnable(s.read_text())
+            text = s.read_text()
+            reason = why_not_runnable(text)
             if reason:
                 print(f"\n{name}: NOT RUN: {reason}")
+                continue
+            uris = hard_coded_uris(text)
+            if uris:
+                r = run_in_process(s, uris, a.timeout)
+                print(f"\n{name}: URIs hard-coded, so run in process (mock driver serving {len(uris)} "
+                      f"radio:// URIs): exit {r['rc']}, {r['wall']:.1f} s; {r['lines']} output lines, "
+                      f"last: {r['last']!r}")
+                for u, t in r["truth"].items():
+                    x, y, z = t["end"]
+                    print(f"  {u}: highest {t['zmax']:.2f} m, path {t['path']:.2f} m, ended at "
+                          f"({x:.2f}, {y:.2f}, {z:.2f}), armed={t['armed']} crashed={t['crashed']} "
+                          f"locked={t['locked']}")
                 continue
             r = run_one(s, radio, uri_udp, uri_sim, a.timeout)
             x, y, z = r["end"]
