@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import errno
 import json
+import re
 import struct
 import subprocess
 import sys
@@ -304,3 +305,33 @@ def test_toc_cache_hit_keeps_persistent_flags(radio, cache):
         assert cf.param.toc.get_element_by_complete_name("ring.effect").is_persistent()
     assert (CRTPPort.PARAM, 0, 2) not in sent and (CRTPPort.LOGGING, 0, 2) not in sent   # no item requests
     assert sum(1 for s in sent if s == (CRTPPort.PARAM, 3, 7)) == sum(p.persistent for p in T.PARAM_TOC)
+
+
+def test_cflib_persistent_params_example_runs_unmodified(tmp_path):
+    """cflib's own examples/parameters/persistent_params.py (shipped in the cflib wheel) against
+    the UDP SITL server, only its URI set through CFLIB_URI: store and clear of ring.effect."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    import cflib_examples as E
+    from crazyflock.radio.udp import SitlServer
+    script = E.default_examples() / "parameters" / "persistent_params.py"
+    if not script.exists():
+        pytest.skip(f"{script}: this cflib install ships no examples")
+    import socket
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    r = MockRadio(seed=0)
+    uri = "radio://0/80/2M/E7E7E7E7B2"
+    r.add_drone(uri)
+    server = SitlServer(r, base_port=port).start()
+    try:
+        res = E.run_one(script, r, f"udp://127.0.0.1:{port}", uri, timeout=120)
+    finally:
+        server.close()
+        r.close()
+    assert res["rc"] == 0, res["out"][-2000:]
+    out = res["out"]
+    assert "Persisted ring.effect!" in out and "Cleared ring.effect!" in out
+    states = re.findall(r"ring\.effect: PersistentParamState\((.*)\)", out)
+    assert states[-2:] == ["is_stored=True, default_value=6, stored_value=10",     # after store
+                           "is_stored=False, default_value=6, stored_value=None"]  # after clear

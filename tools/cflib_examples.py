@@ -153,7 +153,7 @@ def run_one(script: Path, radio, uri_udp, uri_sim, timeout) -> dict:
     lines = [ln for ln in out.strip().splitlines() if ln.strip()]
     return dict(rc=rc, wall=wall, zmax=track.zmax, path=track.path, end=end["pos"], armed=end["armed"],
                 crashed=end["crashed"], locked=end["locked"], last=lines[-1][:160] if lines else "",
-                lines=len(lines))
+                lines=len(lines), out=out)
 
 
 def main(argv=None) -> int:
