@@ -119,3 +119,17 @@ def test_planner_holds_the_end_of_a_piecewise_plan_at_rest():
     p, v, _ = f.hl_eval(12.0)
     assert (p[1, 0], v[1, 0]) == pytest.approx((2.0, 0.0))
     assert f.hl_c.shape[:2] == (3, 2)     # one array for all drones, grown to the longest plan
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_contact_kernel_matches_numpy_reference(seed):
+    r = np.random.default_rng(seed)
+    p = r.uniform(-0.3, 0.3, size=(40, 3))
+    p[:, 2] = np.where(r.random(40) < 0.3, 0.0, np.abs(p[:, 2]))     # some parked on the floor
+    motors = r.random(40) < 0.5
+    want = P.contacts_numpy(p, motors)
+    np.testing.assert_array_equal(P.contacts_numba(p, motors), want)
+    assert 0 < want.sum() < 40
+    parked = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0]])
+    assert not P.contacts_numba(parked, np.zeros(2, bool)).any()      # resting pair: no crash
+    assert P.contacts_numba(parked, np.array([True, False])).all()    # one spinning: both

@@ -52,6 +52,7 @@ class Fleet:
         if kernel == "numba" and integrate_numba is None:
             raise RuntimeError("numba is not installed")
         self.integrate = integrate_numpy if kernel == "numpy" else (integrate_numba or integrate_numpy)
+        self.contacts = contacts_numpy if kernel == "numpy" else (contacts_numba or contacts_numpy)
         self.n = 0
         f3 = lambda: np.zeros((0, 3))  # noqa: E731
         f1 = lambda: np.zeros(0)       # noqa: E731
@@ -98,6 +99,7 @@ class Fleet:
         self.est_bias = f3()          # estimate - truth right after a reset (kalman.initial*)
         self.est_yaw_bias = f1()
         self.t = 0.0                  # simulated time of the state (the last step)
+        self._biased = False          # some est_bias is not yet decayed
 
     # ------------------------------------------------------------------ drones
     def add(self, pos, yaw, battery_v, noise, t, auto_arm=False) -> int:
@@ -280,12 +282,8 @@ class Fleet:
     def _contacts(self):
         """Propellers of two drones closer than CONTACT_DIST touch: both crash and tumble
         (a resting pair on the floor does not count)."""
-        d = self.p[:, None, :] - self.p[None, :, :]
-        close = np.einsum("ijk,ijk->ij", d, d) < CONTACT_DIST ** 2
-        np.fill_diagonal(close, False)
-        active = self.motors | (self.p[:, 2] > 0.0)
-        hit = (close & (active[:, None] | active[None, :])).any(axis=1)
-        if np.any(hit):
+        hit = self.contacts(self.p, self.motors)
+        if hit.any():
             self.crashed |= hit
             self.tumbled |= hit
 
@@ -295,6 +293,7 @@ class Fleet:
         self.reset_t[i] = t
         self.est_bias[i] = np.asarray(initial_xyz, float) - self.p[i]
         self.est_yaw_bias[i] = wrap_deg(initial_yaw_deg - self.yaw[i])
+        self._biased = True
 
     def est_yaw(self):
         """Estimated yaw (deg): truth plus what is left of a reset's initialYaw offset."""
@@ -305,7 +304,11 @@ class Fleet:
         ok = ~self.lh_out
         noise = self.rng.standard_normal((self.n, 6)) * self.noise[:, None]
         since = np.maximum(t - self.reset_t, 0.0)[:, None]
-        est_p = self.p + self.est_bias * np.exp(-since / VAR_SETTLE_TAU) + noise[:, :3]
+        est_p = self.p + noise[:, :3]
+        if self._biased:                  # a reset's kalman.initial* offset, decaying
+            left = self.est_bias * np.exp(-since / VAR_SETTLE_TAU)
+            est_p += left
+            self._biased = bool(np.any(np.abs(left) > 1e-9))
         est_v = self.v + 3.0 * noise[:, 3:]
         self.est_p = np.where(ok[:, None], est_p, self.est_p)
         self.est_v = np.where(ok[:, None], est_v, self.est_v)
@@ -461,12 +464,39 @@ def _integrate_loop(p, v, acc, yaw, yawrate, crashed, est_p, motors, posxy, posz
             yaw[i] = ((yaw[i] + yawrate[i] * h) + 180.0) % 360.0 - 180.0
 
 
+def contacts_numpy(p, motors):
+    """(N,) bool: drones within CONTACT_DIST of another one, where at least one of the pair is
+    active (in the air or spinning). The reference for `contacts_numba`."""
+    active = motors | (p[:, 2] > 0.0)
+    d = p[:, None, :] - p[None, :, :]
+    close = np.einsum("ijk,ijk->ij", d, d) < CONTACT_DIST ** 2
+    np.fill_diagonal(close, False)
+    return (close & (active[:, None] | active[None, :])).any(axis=1)
+
+
+def _contacts_loop(p, motors):
+    """`contacts_numpy` as a pair loop, compiled by numba."""
+    n = p.shape[0]
+    hit = np.zeros(n, np.bool_)
+    r2 = CONTACT_DIST * CONTACT_DIST
+    for i in range(n):
+        for j in range(i + 1, n):
+            if not (motors[i] or motors[j] or p[i, 2] > 0.0 or p[j, 2] > 0.0):
+                continue
+            dx, dy, dz = p[i, 0] - p[j, 0], p[i, 1] - p[j, 1], p[i, 2] - p[j, 2]
+            if dx * dx + dy * dy + dz * dz < r2:
+                hit[i] = True
+                hit[j] = True
+    return hit
+
+
 try:
     import numba
 
     integrate_numba = numba.njit(cache=True, nogil=True)(_integrate_loop)
+    contacts_numba = numba.njit(cache=True, nogil=True)(_contacts_loop)
 except ImportError:  # numba is a runtime dependency; this only keeps a broken install flying
-    integrate_numba = None
+    integrate_numba = contacts_numba = None
 
 
 
@@ -475,4 +505,5 @@ def warm_up() -> None:
     passes, before any link opens -- not in the simulation thread with the radio lock held."""
     f = Fleet(np.random.default_rng(0))
     f.add((0.0, 0.0, 0.0), 0.0, 4.1, 0.002, 0.0)
+    f.add((1.0, 0.0, 0.0), 0.0, 4.1, 0.002, 0.0)
     f.step(0.01, 0.01)

@@ -20,6 +20,7 @@ ORDER = 8                    # coefficients per axis (7th-order polynomials)
 POLY4D_SIZE = 4 * 4 * ORDER + 4   # firmware struct poly4d: float p[4][8]; float duration
 DEG = 180.0 / math.pi
 _K = np.arange(float(ORDER))
+_D2 = _K[2:] * (_K[2:] - 1)
 
 
 def wrap_deg(a):
@@ -30,13 +31,15 @@ def wrap_deg(a):
 def evaluate(c, tau):
     """Position, velocity, acceleration of polynomials c (N, A, 8) at local times tau (N,):
     three (N, A) arrays."""
-    tau = np.asarray(tau, float)[:, None]
-    pw = tau ** _K                                           # (N, 8)
-    zero = np.zeros_like(tau)
-    dpw = _K * np.concatenate([zero, pw[:, :-1]], axis=1)
-    ddpw = _K * (_K - 1) * np.concatenate([zero, zero, pw[:, :-2]], axis=1)
-    return (np.einsum("nak,nk->na", c, pw), np.einsum("nak,nk->na", c, dpw),
-            np.einsum("nak,nk->na", c, ddpw))
+    tau = np.asarray(tau, float)
+    basis = np.zeros((len(tau), ORDER, 3))                   # t^k and its two derivatives
+    pw = tau[:, None] ** _K[:-1]                             # (N, 7): t^0 .. t^6
+    basis[:, 1:, 0] = pw * tau[:, None]
+    basis[:, 0, 0] = 1.0
+    basis[:, 1:, 1] = _K[1:] * pw
+    basis[:, 2:, 2] = _D2 * pw[:, :-1]
+    out = np.matmul(c, basis)                                # (N, A, 3)
+    return out[..., 0], out[..., 1], out[..., 2]
 
 
 def end_state(c, d):
