@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -116,7 +118,8 @@ def viewer_screenshots(rrd: Path, shots: list[tuple[float, Path]], size: str) ->
     port = _free_port()
     viewer = subprocess.Popen([str(BIN / "rerun"), "--headless", "--window-size", size, "--renderer",
                                "vulkan", "--port", str(port), "--hide-welcome-screen"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                              start_new_session=True)   # its own group: the wrapper starts the binary
     try:
         client = _connect(f"rerun+http://127.0.0.1:{port}/proxy", viewer)
         client.open(str(rrd))
@@ -135,7 +138,9 @@ def viewer_screenshots(rrd: Path, shots: list[tuple[float, Path]], size: str) ->
                     if attempt == 2:
                         raise
     finally:
-        viewer.terminate()
+        # the venv's `rerun` is a Python wrapper that runs the viewer binary as a child: end the group,
+        # or every run leaves a headless viewer behind
+        os.killpg(viewer.pid, signal.SIGTERM)
         viewer.wait(timeout=20)
 
 
