@@ -249,6 +249,19 @@ def test_compressed_trajectory_flown_and_its_limits(flight):
     assert track[-1]["yaw"] == pytest.approx(int(math.degrees(0.4) * 10) / 10.0, abs=3.0)  # 1/10 deg
 
 
+def test_linear_go_to_moves_at_constant_velocity(flight):
+    flight.hover_at(0.0, 0.0, 0.5)
+    t0 = flight.radio.now()
+    assert flight.status(12, lambda: flight.hl.go_to(1.0, 0.0, 0.5, 0.0, 2.0, linear=True)) == 0
+    track = flight.record(4.0)
+    # the setpoint steps to 0.5 m/s at once (the position loop's ~0.5 s catches up); a smooth
+    # go_to would peak near 1.1 m/s in the middle instead
+    late = [s for s in track if 1.2 <= s["t"] - t0 <= 2.0]
+    assert late and max(abs(s["pos"][0] - 0.5 * (s["t"] - t0)) for s in late) < TOL
+    assert all(s["vel"][0] == pytest.approx(0.5, abs=0.1) for s in late)
+    assert track[-1]["pos"][0] == pytest.approx(1.0, abs=0.02)     # and it stops there (stepping)
+
+
 def test_define_and_start_result_codes(flight):
     flight.hover_at(0.0, 0.0, 0.5)
     assert flight.status(6, lambda: flight.hl.define_trajectory(10, 0, 1)) == errno.ENOEXEC
