@@ -15,7 +15,8 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from tqdm import tqdm
 
-from crazyflock.control.expert import ExpertController, expert_action, expert_rollout, warm_up
+from crazyflock.control.expert import (ExpertController, expert_action, expert_rollout,
+                                       trained_gains, warm_up)
 from crazyflock.errors import UserError
 from crazyflock.metrics import FlockMetrics, summarize
 from crazyflock.world.batch import World
@@ -75,6 +76,7 @@ def run_trials(scenario: Scenario, controller: Controller, trials: int, seed: in
     warm_up(rollout=False)  # the serial labeller / termination kernels; no numba thread pool
     world = World(scenario, trials, seed)
     controller.reset(scenario, trials, seed)
+    gains = trained_gains(getattr(controller, "metadata", None))  # MAE against its own expert
     metrics = FlockMetrics((trials,), scenario.min_dist)
     obs = world.obstacles
     traj = [world.p.copy()] if record else None
@@ -85,7 +87,8 @@ def run_trials(scenario: Scenario, controller: Controller, trials: int, seed: in
             p_r, v_r = world.leader()
             u = np.clip(np.asarray(controller(world.p, world.v, p_r, v_r, obs), dtype=np.float64),
                         -scenario.umax, scenario.umax)
-            u_e = expert_action(world.p, world.v, p_r, v_r, obs, scenario.rc, umax=scenario.umax)
+            u_e = expert_action(world.p, world.v, p_r, v_r, obs, scenario.rc, gains,
+                                umax=scenario.umax)
             metrics.update(world.p, world.v, p_r, v_r, u, u_e, _live(world), obs)
             robot_steps += int(world.alive.sum()) * scenario.n
             world.step(u)

@@ -136,3 +136,115 @@ def test_expert_does_its_job_on_the_training_scenario():
     assert s["v"]["mean"] < 0.05             # the swarm moves with the leader at the end
     assert 0.8 < s["tau"]["mean"] < 1.4      # paper: 0.97 at N = 20
     assert s["dmin"]["mean"] > 0.3
+
+
+# ---- named gain sets, the gains a model was trained with, label saturation -----------------
+
+def test_gain_sets_by_name():
+    from crazyflock.control.expert import DEFAULT_GAIN_SET, GAIN_SETS, gain_set, gain_set_name
+    from crazyflock.errors import UserError
+
+    assert gain_set("stiff") == ExpertGains()   # what the shipped models were trained with
+    assert DEFAULT_GAIN_SET in GAIN_SETS
+    assert all(gain_set_name(g) == name for name, g in GAIN_SETS.items())
+    assert gain_set_name(ExpertGains(ca=3.0)) is None
+    with pytest.raises(UserError, match=r"unknown set 'wobbly' \(expected one of .*stiff"):
+        gain_set("wobbly")
+
+
+def test_trained_gains_read_from_folder_and_onnx_metadata():
+    from crazyflock.control.expert import trained_gains
+    from crazyflock.errors import UserError
+
+    rec = {"ca": 0.5, "cb": 0.25, "cg": 2.0, "c1": 3.0}
+    assert trained_gains({"expert": rec}) == ExpertGains(**rec)            # metadata.json
+    assert trained_gains({"source": {"expert": rec}}) == ExpertGains(**rec)  # ONNX source
+    assert trained_gains({}) == trained_gains(None) == ExpertGains()      # recorded none
+    assert trained_gains({"source": "not json"}) == ExpertGains()
+    with pytest.raises(UserError, match="expert gains"):
+        trained_gains({"expert": {"ca": 1.0}})
+
+
+def test_saturation_counts_live_components_beyond_the_clip():
+    from crazyflock.control.expert import saturation
+
+    u = np.zeros((2, 3, 2, 2))           # (T, B, N, 2)
+    u[0, 0, 0] = [10.5, -3.0]            # one saturated component
+    u[1, 0, 1] = [-11.0, 10.0]           # one more (10.0 is at the clip, not beyond it)
+    u[:, 2] = 50.0                       # episode 2 is dead: never counted
+    alive = np.array([[True, True, False], [True, True, False]])
+    assert saturation(u, alive, 10.0) == (2, 2 * 2 * 2 * 2)
+
+
+def test_mae_is_measured_against_the_models_own_expert():
+    """run_trials labels a learned controller's states with the gains in its metadata: a
+    controller that is exactly the soft-gains expert has MAE 0 against itself, not against
+    the stiff one."""
+    from crazyflock.evaluate import run_trials
+
+    soft = ExpertGains(ca=0.5, cb=0.25, cg=2.0, c1=3.0)
+
+    class Clone:
+        name = "clone"
+
+        def __init__(self, gains, recorded):
+            self.gains, self.metadata = gains, {"expert": dataclasses.asdict(recorded)}
+
+        def reset(self, scenario, batch, seed):
+            self.sc = scenario
+
+        def __call__(self, p, v, p_r, v_r, obstacles):
+            return expert_action(p, v, p_r, v_r, obstacles, self.sc.rc, self.gains, self.sc.umax)
+
+    s = dataclasses.replace(training_scenario(8), steps=60)
+    own = run_trials(s, Clone(soft, soft), 2, 0, progress=False).summary()
+    other = run_trials(s, Clone(soft, ExpertGains()), 2, 0, progress=False).summary()
+    assert own["mae"]["mean"] == pytest.approx(0.0, abs=1e-12)
+    assert other["mae"]["mean"] > 0.1
+
+
+def test_train_with_a_named_gain_set_labels_with_it_and_records_it(tmp_path):
+    """`crazyflock train --expert-gains soft`: the data's labels are the soft expert's, the
+    folder records the set, and sim's MAE is then measured against it; a bad name is one line."""
+    import json
+    import subprocess
+    import sys
+
+    from crazyflock.control.expert import gain_set
+    from crazyflock.learn.data import Dataset
+
+    tiny = ("--model", "stgnn", "--L", "1", "--n", "4", "--steps", "30", "--expert-episodes", "6",
+            "--iterations", "1", "--episodes-per-iter", "6", "--epochs", "1", "--dagger-epochs",
+            "1", "--hidden", "16", "--quiet", "--device", "cpu")
+    out, data = tmp_path / "m", tmp_path / "d.npz"
+    cli = [sys.executable, "-m", "crazyflock.cli", "train", *tiny, "--out", str(out), "--data",
+           str(data)]
+    r = subprocess.run([*cli, "--expert-gains", "soft"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "metadata.json").read_text())
+    soft = gain_set("soft")
+    assert meta["expert_gains"] == "soft" and meta["recipe"]["expert_gains"] == "soft"
+    assert meta["expert"] == dataclasses.asdict(soft)
+    d = Dataset.load(data)
+    s = dataclasses.replace(training_scenario(4), steps=30)
+    w = World(s, 6, seed=10_000)      # expert_dataset's episodes: seed 10_000 + training seed
+    p_r, v_r = w.leader()
+    u = expert_action(w.p, w.v, p_r, v_r, w.obstacles, s.rc, soft, s.umax)
+    np.testing.assert_allclose(d.U[:, 0], u, rtol=1e-6, atol=1e-5)
+    assert not np.allclose(u, expert_action(w.p, w.v, p_r, v_r, w.obstacles, s.rc, umax=s.umax))
+    bad = subprocess.run([*cli, "--expert-gains", "wobbly"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "--expert-gains: invalid choice: 'wobbly'" in bad.stderr
+    assert "Traceback" not in bad.stderr
+
+
+def test_soft_gains_keep_the_expert_flying_like_the_paper():
+    """The named "soft" set (docs/learning.md): C = 1 and tau within 10 % of the paper's at
+    N = 20..50, 20 seeded trials (tools/label_saturation.py prints the same table)."""
+    from crazyflock.control.expert import ExpertController, gain_set
+    from crazyflock.evaluate import run_trials
+
+    for n, paper in ((20, 0.97), (30, 1.17), (40, 1.29), (50, 1.39)):
+        s = run_trials(training_scenario(n), ExpertController(gain_set("soft")), 20, seed=0,
+                       progress=False).summary()
+        assert s["completion_rate"] == 1.0, n
+        assert abs(s["tau"]["mean"] / paper - 1.0) <= 0.10, (n, s["tau"]["mean"])

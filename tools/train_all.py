@@ -1,28 +1,46 @@
 #!/usr/bin/env python
-"""Train the five shipped models from scratch: STGNN L=1/2/3, DGNN L=3, TGNN L=3.
+"""Train the five models (STGNN L=1/2/3, DGNN L=3, TGNN L=3), optionally for several seeds and
+with their evaluation cells: the study behind docs/results.md, locally or on Ray.
 
-    .venv/bin/python tools/train_all.py --out models            # 2 models at a time
+    .venv/bin/python tools/train_all.py --out models            # the shipped five, 2 at a time
     .venv/bin/python tools/train_all.py --out models --jobs 1   # one after the other
+    .venv/bin/python tools/train_all.py --out out/study --recipe uniform --seeds 3 --evaluate
+    .venv/bin/python tools/train_all.py ... --ray               # the same study on a local Ray
+    .venv/bin/python tools/train_all.py ... --ray HOST:6379     # ... on an existing Ray cluster
 
-One `crazyflock train` per model (same seed; the expert dataset is generated once and shared
-through an npz cache), `--jobs` at a time, one torch thread each (so at most 2 threads with the
-default). Prints each model's wall time and the total.
+One `crazyflock train` per model and seed, `--jobs` at a time, one torch thread each. Without
+--seeds the models go to OUT/<model> (seed 0, the shipped layout); with --seeds K to
+OUT/seed<s>/<model> for s = 0..K-1. --evaluate then flies every trained model, the expert and
+Olfati-Saber at N = --sizes (`--trials` seeded trials, evaluation seed 0: the cells of
+`crazyflock sim`) and writes OUT/cells.json, which `tools/reproduce_tables.py --study OUT`
+turns into Tables I / II with mean +- std over the training seeds.
 
-Recipes: epoch budgets (reproducible: the same recipe and seed give the same weights), set to
-the epochs today's shipped models ran under their former wall-clock budgets (first fit / each
-DAgger refit, from their metadata.json). STGNN L=3, the model the flights use, is trained with
-sum aggregation (`STGNN_L3`): the recipe that completes every trial at N = 20..50
-(docs/learning.md, "Looking closer"). With --jobs 2 and the former wall-clock budgets the five
-took 31.4 min of wall time from scratch (docs/learning.md), STGNN L=3 ~20 min of it on one core.
+Recipes (--recipe): "shipped" gives each model the epoch budget its shipped folder ran under
+(the former wall-clock budgets' epochs, from their metadata.json; STGNN L=3 with sum
+aggregation, `STGNN_L3`): it retrains today's models. "uniform" is one recipe for all five
+(`UNIFORM`: sum aggregation, the same epoch budgets; docs/learning.md says why sum): the fair
+comparison of architectures. Arguments after `--` go to every `crazyflock train`.
+
+Executors: plain local processes by default. --ray runs every training and every evaluation
+cell as a Ray task (1 CPU each; a cell starts as soon as its model is trained): a local Ray with
+--jobs CPUs, or the cluster at ADDRESS, whose nodes need crazyflock[train] installed; trained
+folders come back to this machine as bytes, so no shared file system is needed. Ray is the
+`cluster` extra (`pip install 'crazyflock[cluster]'`).
+
+Wall time: with --jobs 2 and the former wall-clock budgets the five shipped models took
+31.4 min from scratch (docs/learning.md).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import multiprocessing
 import subprocess
 import sys
+import tempfile
 import time
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -32,49 +50,336 @@ MODELS = (("stgnn", 3, STGNN_L3), ("stgnn", 2, ("--epochs", "6", "--dagger-epoch
           ("dgnn", 3, ("--epochs", "8", "--dagger-epochs", "4")),
           ("stgnn", 1, ("--epochs", "12", "--dagger-epochs", "5")),
           ("tgnn", 3, ("--epochs", "23", "--dagger-epochs", "6")))
+# one recipe for all five: the shipped STGNN L=3's (sum aggregation and its epoch budgets)
+UNIFORM = STGNN_L3
+BASELINES = ("expert", "saber")
+MODEL_FILES = ("weights.pt", "metadata.json", "train.log")
 
 
-def main(argv=None):
+def model_name(kind: str, L: int) -> str:
+    return f"{kind}_l{L}"
+
+
+def jobs_of(args) -> list[dict]:
+    """One training job per (model, seed): name, seed, output folder, `crazyflock train` args."""
+    seeds = [0] if args.seeds is None else list(range(args.seeds))
+    todo = []
+    for kind, L, recipe in MODELS:
+        name = model_name(kind, L)
+        if args.only and name not in args.only:
+            continue
+        for s in seeds:
+            out = Path(args.out) / name if args.seeds is None else Path(args.out) / f"seed{s}" / name
+            todo.append(dict(name=name, seed=s, out=str(out),
+                             argv=["--model", kind, "--L", str(L), "--seed", str(s),
+                                   *(UNIFORM if args.recipe == "uniform" else recipe),
+                                   *args.extra]))
+    return todo
+
+
+def train_job(job: dict, data: str | None) -> dict:
+    """Run one `crazyflock train` into job["out"] (a subprocess: its own torch threads, a crash
+    fails one job); returns {name, seed, returncode, seconds, log}."""
+    out = Path(job["out"])
+    out.mkdir(parents=True, exist_ok=True)
+    cmd = [sys.executable, "-m", "crazyflock.cli", "train", *job["argv"], "--out", str(out),
+           "--quiet", *(("--data", data) if data else ())]
+    t0 = time.perf_counter()
+    r = subprocess.run(cmd, cwd=ROOT if (ROOT / "crazyflock").is_dir() else None,
+                       capture_output=True, text=True)
+    return dict(name=job["name"], seed=job["seed"], returncode=r.returncode,
+                seconds=time.perf_counter() - t0, cmd=" ".join(cmd[2:]),
+                log=(r.stdout + r.stderr)[-4000:])
+
+
+def train_job_remote(job: dict) -> dict:
+    """train_job on a Ray worker, into its own temporary folder; the folder's files come back
+    as bytes (no shared file system needed), and the worker builds its own expert data."""
+    with tempfile.TemporaryDirectory() as tmp:
+        rec = train_job(dict(job, out=str(Path(tmp) / job["name"])), None)
+        folder = Path(tmp) / job["name"]
+        rec["files"] = {f: (folder / f).read_bytes() for f in MODEL_FILES if (folder / f).is_file()}
+    return rec
+
+
+def write_files(folder: Path, files: dict) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, blob in files.items():
+        (folder / name).write_bytes(blob)
+
+
+def evaluate_cell(controller, n: int, trials: int, seed: int, steps, gains: str) -> dict:
+    """One `crazyflock sim` cell: controller is "expert" (with the study's gain set), "saber",
+    a model folder, or a dict of a model folder's files (from a Ray training)."""
+    import torch
+
+    from crazyflock.control.expert import ExpertController, gain_set
+    from crazyflock.evaluate import make_controller, run_trials
+    from crazyflock.world import training_scenario
+
+    torch.set_num_threads(1)
+    scenario = training_scenario(n, steps)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        if isinstance(controller, dict):
+            write_files(Path(tmp) / "model", controller)
+            controller = str(Path(tmp) / "model")
+        ctrl = ExpertController(gain_set(gains)) if controller == "expert" else make_controller(controller)
+        summary = run_trials(scenario, ctrl, trials, seed, progress=False).summary()
+    summary["wall_s"] = time.perf_counter() - t0
+    return summary
+
+
+def evaluate_trained(rec: dict, n: int, trials: int, seed: int, steps, gains: str):
+    """evaluate_cell on a Ray training's result (None when that training failed)."""
+    if rec["returncode"] != 0 or "weights.pt" not in rec.get("files", {}):
+        return None
+    return evaluate_cell(rec["files"], n, trials, seed, steps, gains)
+
+
+def train_arguments(extra):
+    """`crazyflock train`'s own parse of the shared arguments (what shapes the expert data)."""
+    from crazyflock.commands import train as train_cmd
+
+    ap = argparse.ArgumentParser(prog="crazyflock train")
+    train_cmd.add_arguments(ap)
+    return ap.parse_args(["--model", "stgnn", "--out", "-", *extra])
+
+
+def build_data(path: Path, extra, seed: int) -> None:
+    """The expert dataset the local trainings of one seed share (built once, before the jobs;
+    the same call `crazyflock train --data` makes, so the trainings find it valid)."""
+    from crazyflock.control.expert import gain_set
+    from crazyflock.learn.dagger import expert_dataset
+    from crazyflock.world import training_scenario
+
+    t = train_arguments(extra)
+    expert_dataset(training_scenario(t.n, t.steps), t.expert_episodes, seed, cache=path,
+                   kick=t.kick, gains=gain_set(t.expert_gains))
+
+
+def report(rec: dict, out_folder: str) -> int:
+    status = "ok" if rec["returncode"] == 0 else "FAILED"
+    print(f"{rec['name']} seed {rec['seed']}: {status} {rec['seconds']:.0f}s -> {out_folder}",
+          flush=True)
+    if rec["returncode"] != 0:
+        print(f"  $ crazyflock {rec['cmd']}\n" + "\n".join(
+            "  | " + line for line in rec["log"].strip().splitlines()[-15:]), flush=True)
+    return rec["returncode"]
+
+
+def cells_of(args, todo) -> list[tuple]:
+    """(controller key, train seed, job index or None, N) of every evaluation cell."""
+    cells = [(b, None, None, n) for n in args.sizes for b in BASELINES]
+    cells += [(job["name"], job["seed"], i, n) for n in args.sizes for i, job in enumerate(todo)]
+    return sorted(cells, key=lambda c: -c[3])   # largest swarms first: better balance
+
+
+def run_local(args, todo, gains: str):
+    """Trainings in `--jobs` threads (each a subprocess), then the cells in `--jobs` processes."""
+    data = {}
+    for s in sorted({j["seed"] for j in todo}):
+        data[s] = (Path(args.data.format(seed=s)) if args.data else
+                   ROOT / "data" / f"expert_{gains}_seed{s}.npz")
+        build_data(data[s], args.extra, s)
+    with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
+        recs = list(pool.map(lambda j: train_job(j, str(data[j["seed"]])), todo))
+    codes = [report(r, j["out"]) for r, j in zip(recs, todo)]
+    results = {}
+    if args.evaluate:
+        cells = [c for c in cells_of(args, todo) if c[2] is None or recs[c[2]]["returncode"] == 0]
+        specs = [c[0] if c[2] is None else todo[c[2]]["out"] for c in cells]
+        # spawn: a forked child of a process whose numba / torch threads already run can die
+        with ProcessPoolExecutor(max_workers=max(args.jobs, 1),
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
+            futures = [pool.submit(evaluate_cell, s, c[3], args.trials, args.eval_seed,
+                                   args.eval_steps, gains) for s, c in zip(specs, cells)]
+            for c, f in zip(cells, futures):
+                results[c] = f.result()
+    return codes, recs, results
+
+
+def run_ray(args, todo, gains: str):
+    """Every training and cell a Ray task (1 CPU); cells wait on their model's training only."""
+    try:
+        import ray
+    except ImportError:
+        sys.exit("train_all: --ray needs ray: pip install 'crazyflock[cluster]'")
+    address = None if args.ray == "local" else args.ray
+    env = None
+    if address is not None:  # a remote cluster gets this checkout's code (not its data/models)
+        env = {"working_dir": str(ROOT),
+               "excludes": [".venv", ".git", "data", "models", "out", "docs", "*.onnx"]}
+    ray.init(address=address, num_cpus=None if address else max(args.jobs, 1),
+             include_dashboard=False, log_to_driver=False, runtime_env=env,
+             configure_logging=False)
+    if __name__ != "__main__":  # imported (a test): ship this module's code, not its name
+        ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    try:
+        train_r = ray.remote(num_cpus=1)(train_job_remote)
+        cell_r = ray.remote(num_cpus=1)(evaluate_cell)
+        trained_r = ray.remote(num_cpus=1)(evaluate_trained)
+        refs = [train_r.remote(j) for j in todo]
+        cell_refs = {}
+        if args.evaluate:
+            for c in cells_of(args, todo):
+                key, _, i, n = c
+                cell_refs[c] = (cell_r.remote(key, n, args.trials, args.eval_seed, args.eval_steps,
+                                              gains) if i is None else
+                                trained_r.remote(refs[i], n, args.trials, args.eval_seed,
+                                                 args.eval_steps, gains))
+        recs = ray.get(refs)
+        for rec, job in zip(recs, todo):
+            write_files(Path(job["out"]), rec.pop("files", {}))
+        codes = [report(r, j["out"]) for r, j in zip(recs, todo)]
+        results = {c: r for c, r in zip(cell_refs, ray.get(list(cell_refs.values())))
+                   if r is not None}
+    finally:
+        ray.shutdown()
+    return codes, recs, results
+
+
+def fit_batches(t) -> int:
+    """Training batches of one `crazyflock train` with parsed arguments `t`: the expert fit's
+    epochs over its training episodes, then each DAgger refit's over the grown dataset (every
+    6th episode held out, every 10th tick per epoch, 32 swarm-ticks per batch: FitConfig's
+    defaults). Early stopping can only make it fewer."""
+    import math
+
+    from crazyflock.learn.train import FitConfig
+    from crazyflock.world.scenario import default_steps
+
+    f = FitConfig()
+    ticks = t.steps or default_steps(t.n)
+
+    def per_epoch(episodes):
+        train = episodes - episodes // f.val_every
+        return math.ceil(train * math.ceil(ticks / f.stride) / f.batch)
+
+    return t.epochs * per_epoch(t.expert_episodes) + sum(
+        t.dagger_epochs * per_epoch(t.expert_episodes + k * t.episodes_per_iter)
+        for k in range(1, t.iterations + 1))
+
+
+def batch_seconds(kind: str, L: int, aggr: str, n: int, repeats: int = 6) -> float:
+    """CPU seconds of one training batch (forward, backward, Adam step; one thread) of a
+    freshly built model on expert data at N = n."""
+    import numpy as np
+    import torch
+
+    from crazyflock.learn.data import collect
+    from crazyflock.learn.models import build
+    from crazyflock.learn.train import FitConfig, _loss, set_normalization
+    from crazyflock.world import training_scenario
+
+    torch.set_num_threads(1)
+    data = collect(training_scenario(n, 120), 2, seed=1)
+    model = build(kind, L, aggr=aggr)
+    set_normalization(model, data)
+    opt = torch.optim.Adam(model.parameters())
+    rng = np.random.default_rng(0)
+    for k in range(repeats + 2):            # two untimed warm-up batches
+        if k == 2:
+            c0 = time.process_time()
+        e, t = rng.integers(0, 2, FitConfig().batch), rng.integers(L, 120, FitConfig().batch)
+        loss = _loss(model, data, e, t)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    return (time.process_time() - c0) / repeats
+
+
+def estimate(args, todo) -> None:
+    """Print the study's training cost from measured per-batch CPU time x counted batches."""
+    total, seen = 0.0, {}
+    print("| model | batches per training | CPU s per batch | CPU s per training |")
+    print("|---|---|---|---|")
+    for job in todo:
+        argv = job["argv"]
+        t = train_arguments([a for i, a in enumerate(argv) if i >= 6] + ["--L", argv[3]])
+        if job["name"] not in seen:
+            kind = argv[1]
+            sec = batch_seconds(kind, int(argv[3]), t.aggr, t.n)
+            seen[job["name"]] = (fit_batches(t), sec)
+            print(f"| {job['name']} | {seen[job['name']][0]} | {sec:.3f} | "
+                  f"{seen[job['name']][0] * sec:.0f} |", flush=True)
+        total += seen[job["name"]][0] * seen[job["name"]][1]
+    print(f"\n{len(todo)} trainings: {total / 3600:.1f} core-hours of training batches, "
+          f"{total / 3600 / max(args.jobs, 1):.1f} h of wall time at --jobs {args.jobs} on idle "
+          "cores (validation, DAgger rollouts and the cells come on top)")
+
+
+def write_cells(path: Path, args, recs, results, gains: str) -> None:
+    """OUT/cells.json: the study's settings, every training's wall time and every cell."""
+    doc = dict(recipe=args.recipe, seeds=args.seeds, trials=args.trials,
+               eval_seed=args.eval_seed, eval_steps=args.eval_steps, expert_gains=gains,
+               executor="ray" if args.ray else "local", extra=args.extra,
+               trainings=[{k: r[k] for k in ("name", "seed", "returncode", "seconds")}
+                          for r in recs],
+               cells=[dict(controller=c[0], train_seed=c[1], n=c[3], summary=s)
+                      for c, s in sorted(results.items(), key=lambda x: (x[0][3], x[0][0],
+                                                                           x[0][1] or 0))])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(doc, indent=1))
+    print(f"wrote {path} ({len(results)} cells)", flush=True)
+
+
+def parse(argv):
+    from crazyflock.control.expert import DEFAULT_GAIN_SET, GAIN_SETS
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=str(ROOT / "models"))
-    ap.add_argument("--data", default=str(ROOT / "data" / "expert_n20.npz"))
+    ap.add_argument("--data", default=None,
+                    help="expert dataset cache the trainings of a seed share ({seed} is "
+                         "replaced; default data/expert_<gains>_seed<s>.npz)")
     ap.add_argument("--only", nargs="*", default=None, help="e.g. stgnn_l3 dgnn_l3")
-    ap.add_argument("--jobs", type=int, default=2, help="models trained at the same time")
+    ap.add_argument("--jobs", type=int, default=2,
+                    help="trainings / cells at the same time (local Ray: its CPUs)")
+    ap.add_argument("--seeds", type=int, default=None,
+                    help="train seeds 0..K-1 of every model into OUT/seed<s>/<model>")
+    ap.add_argument("--recipe", choices=("shipped", "uniform"), default="shipped")
+    ap.add_argument("--expert-gains", choices=sorted(GAIN_SETS), default=DEFAULT_GAIN_SET,
+                    help="the expert that labels every training and flies the expert cells")
+    ap.add_argument("--evaluate", action="store_true", help="then the cells -> OUT/cells.json")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[20, 30, 40, 50])
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--eval-seed", type=int, default=0)
+    ap.add_argument("--eval-steps", type=int, default=None,
+                    help="ticks per evaluation episode (default: the scenario's)")
+    ap.add_argument("--estimate", action="store_true",
+                    help="measure each model's CPU s per batch, count the recipe's batches and "
+                         "print the study's training cost; trains nothing")
+    ap.add_argument("--ray", nargs="?", const="local", default=None, metavar="ADDRESS",
+                    help="run on Ray: a local Ray (no ADDRESS) or the cluster at ADDRESS")
     ap.add_argument("extra", nargs=argparse.REMAINDER,
                     help="after --: extra arguments for every `crazyflock train`")
     args = ap.parse_args(argv)
-    extra = [a for a in args.extra if a != "--"]
-    todo = [m for m in MODELS if not args.only or f"{m[0]}_l{m[1]}" in args.only]
-    data = Path(args.data)
-    if todo and not data.is_file():  # build the shared expert dataset once, before the jobs
-        subprocess.run([sys.executable, "-c",
-                        "from crazyflock.learn.dagger import DaggerConfig, expert_dataset;"
-                        "from crazyflock.world import training_scenario;"
-                        "c = DaggerConfig();"
-                        f"expert_dataset(training_scenario(20), c.expert_episodes, c.seed, "
-                        f"cache={str(data)!r}, kick=c.kick)"], check=True, cwd=ROOT)
+    args.extra = [a for a in args.extra if a != "--"]
+    for flag in ("jobs", "trials"):
+        if getattr(args, flag) < 1:
+            ap.error(f"--{flag}: expected >= 1, got {getattr(args, flag)}")
+    if args.seeds is not None and args.seeds < 1:
+        ap.error(f"--seeds: expected >= 1, got {args.seeds}")
+    if "--expert-gains" in args.extra:
+        ap.error("--expert-gains: give it to train_all (it labels the shared data and the "
+                 "expert cells too), not after --")
+    args.extra += ["--expert-gains", args.expert_gains]
+    return args
 
-    def train(job):
-        kind, L, recipe = job
-        name = f"{kind}_l{L}"
-        t0 = time.perf_counter()
-        cmd = [sys.executable, "-m", "crazyflock.cli", "train", "--model", kind, "--L", str(L),
-               "--out", str(Path(args.out) / name), "--data", str(data), "--quiet", *recipe,
-               *extra]
-        print("$", " ".join(cmd[1:]), flush=True)
-        log = Path(args.out) / f"{name}.stdout"
-        Path(args.out).mkdir(parents=True, exist_ok=True)
-        with open(log, "w") as f:
-            r = subprocess.run(cmd, cwd=ROOT, stdout=f, stderr=subprocess.STDOUT)
-        log.unlink(missing_ok=True) if r.returncode == 0 else None
-        print(f"{name}: {'ok' if r.returncode == 0 else f'FAILED (see {log})'} "
-              f"{time.perf_counter() - t0:.0f}s", flush=True)
-        return r.returncode
 
+def main(argv=None):
+    args = parse(argv)
+    todo = jobs_of(args)
+    if args.estimate:
+        return estimate(args, todo)
+    gains = args.expert_gains
     total = time.perf_counter()
-    with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
-        codes = list(pool.map(train, todo))
-    print(f"all models: {(time.perf_counter() - total) / 60:.1f} min wall", flush=True)
+    codes, recs, results = (run_ray if args.ray else run_local)(args, todo, gains)
+    wall = time.perf_counter() - total
+    print(f"all models: {wall / 60:.1f} min wall ({len(todo)} trainings"
+          + (f", {len(results)} cells" if args.evaluate else "") + ")", flush=True)
+    if args.evaluate:
+        write_cells(Path(args.out) / "cells.json", args, recs, results, gains)
     return 1 if any(codes) else 0
 
 

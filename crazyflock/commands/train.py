@@ -53,6 +53,10 @@ def add_arguments(parser):
                         help="torch threads (default 1: on a shared 2-core CPU, 2 threads "
                              "measured 5-10x slower)")
     parser.add_argument("--quiet", action="store_true", help="no progress bar")
+    from crazyflock.control.expert import DEFAULT_GAIN_SET, GAIN_SETS
+    parser.add_argument("--expert-gains", choices=sorted(GAIN_SETS), default=DEFAULT_GAIN_SET,
+                        help=f"the expert's gain set that labels the data (default "
+                             f"{DEFAULT_GAIN_SET}; crazyflock.control.expert.GAIN_SETS)")
 
 
 def run(args) -> int:
@@ -64,6 +68,7 @@ def run(args) -> int:
         import torch
     except ImportError:
         raise UserError("train needs torch: pip install 'crazyflock[train]'") from None
+    from crazyflock.control.expert import gain_set
     from crazyflock.learn import checkpoint
     from crazyflock.learn.dagger import DaggerConfig, expert_dataset, train_policy
     from crazyflock.learn.models import HEADS
@@ -106,14 +111,15 @@ def run(args) -> int:
 
     cfg = DaggerConfig(expert_episodes=args.expert_episodes, iterations=args.iterations,
                        episodes_per_iter=args.episodes_per_iter, seed=args.seed,
-                       kick=args.kick)
+                       kick=args.kick, expert_gains=args.expert_gains)
     cfg = replace(cfg, fit0=replace(cfg.fit0, epochs=args.epochs,
                                     max_seconds=_seconds(args.max_minutes)),
                   fit_k=replace(cfg.fit_k, epochs=args.dagger_epochs,
                                 max_seconds=_seconds(args.dagger_max_minutes)))
     log(f"crazyflock train, device {device.type}, recipe {json.dumps(recipe)}")
     data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed,
-                          cache=Path(args.data) if args.data else None, log=log, kick=cfg.kick)
+                          cache=Path(args.data) if args.data else None, log=log, kick=cfg.kick,
+                          gains=gain_set(args.expert_gains))
     model, meta = train_policy(args.model, args.L, scenario, cfg, data=data, log=log,
                                progress=None if not args.quiet else False, aggr=args.aggr,
                                hidden=args.hidden, device=device.type)

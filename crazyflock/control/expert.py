@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crazyflock.errors import UserError
 from crazyflock.world.obstacles import beta_agents
 
 _TINY = 1e-12
@@ -47,6 +48,59 @@ class ExpertGains:
     @property
     def c2(self) -> float:
         return float(np.sqrt(self.c1))
+
+
+# Named gain sets a training can choose (`crazyflock train --expert-gains NAME`, recorded in the
+# model's metadata.json, which `run_trials` measures its MAE against). "stiff" is the class
+# default above: every model shipped before issue 11 was trained and is evaluated against it.
+# "soft" is stiff with ca, cb and cg divided by 4 (c1 kept): the static balance of the pull to
+# the leader against the potential, so the flock's shape (tau, Dmin), stays the same, while a
+# state off the expert's manifold gets a label 4x smaller, i.e. less often beyond the +-10
+# clip. Measured (tools/label_saturation.py, docs/learning.md): the labels on the shipped STGNN
+# L=3's visited states are saturated in 4.4 / 15.2 / 59.2 % of components at N = 20 / 50 / 100
+# (stiff: 19.4 / 65.4 / 89.1 %); the expert keeps C = 1.00 at N = 20..200 and tau within 8 %
+# of the paper's at N = 20..50 (stiff: 10.9 % over at N = 20); ca * N * dt = 1 at N = 200.
+GAIN_SETS: dict[str, ExpertGains] = {
+    "stiff": ExpertGains(),
+    "soft": ExpertGains(ca=0.5, cb=0.25, cg=2.0, c1=3.0),
+}
+DEFAULT_GAIN_SET = "stiff"   # what `crazyflock train` uses without --expert-gains
+
+
+def gain_set(name: str) -> ExpertGains:
+    """The named gain set; a UserError naming the choices for an unknown name."""
+    if name not in GAIN_SETS:
+        raise UserError(f"expert gains: unknown set {name!r} (expected one of "
+                        f"{', '.join(sorted(GAIN_SETS))})")
+    return GAIN_SETS[name]
+
+
+def gain_set_name(gains: ExpertGains) -> str | None:
+    """The name of a gain set equal to `gains` (None for a custom set)."""
+    return next((k for k, g in GAIN_SETS.items() if g == gains), None)
+
+
+def trained_gains(metadata: dict | None) -> ExpertGains:
+    """The gains that labelled a model's training data, from its metadata (metadata.json's
+    `expert`, or an ONNX file's `source.expert`): its MAE is measured against that expert. A
+    model that records none was trained with the class default."""
+    meta = metadata or {}
+    source = meta.get("source")
+    rec = meta.get("expert") or (source.get("expert") if isinstance(source, dict) else None)
+    if not rec:
+        return ExpertGains()
+    try:
+        return ExpertGains(**{k: float(rec[k]) for k in ("ca", "cb", "cg", "c1")})
+    except (KeyError, TypeError, ValueError):
+        raise UserError(f"model metadata: expert gains {rec!r}: expected ca, cb, cg, c1") from None
+
+
+def saturation(u_raw, alive, umax: float) -> tuple[int, int]:
+    """(components beyond +-umax, components counted) of raw expert labels `(..., B, N, 2)` over
+    the live episodes `alive` `(..., B)`: a saturated label says "full thrust" and nothing about
+    how much, so an L2 fit learns little from it."""
+    live = np.broadcast_to(np.asarray(alive, bool)[..., None, None], np.shape(u_raw))
+    return int((np.abs(u_raw) > umax)[live].sum()), int(live.sum())
 
 
 def potential_force(d, r2):

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import torch
 
+from crazyflock.control.expert import DEFAULT_GAIN_SET, ExpertGains, gain_set
 from crazyflock.learn.controller import TorchController
 from crazyflock.learn.data import Dataset, collect, expert_record, scenario_record
 from crazyflock.learn.models import build
@@ -39,15 +40,16 @@ class DaggerConfig:
     fit_k: FitConfig = field(default_factory=lambda: FitConfig(epochs=10, patience=4,
                                                                 lr=5e-4))
     seed: int = 0
+    expert_gains: str = DEFAULT_GAIN_SET   # crazyflock.control.expert.GAIN_SETS name
 
     def beta(self, k: int) -> float:
         return self.beta0 * self.beta_decay ** (k - 1)
 
 
 def expert_dataset(scenario, episodes: int, seed: int, cache: Path | None = None,
-                   log=print, kick: float = 0.0) -> Dataset:
+                   log=print, kick: float = 0.0, gains: ExpertGains = ExpertGains()) -> Dataset:
     """Expert rollouts (cached as npz when `cache` is given and matches)."""
-    want = dict(expert_record(), kick=float(kick))
+    want = dict(expert_record(gains), kick=float(kick))
     if cache is not None and Path(cache).is_file():
         data = Dataset.load(cache)
         if (data.episodes == episodes and data.scenario == scenario_record(scenario)
@@ -55,7 +57,7 @@ def expert_dataset(scenario, episodes: int, seed: int, cache: Path | None = None
             log(f"expert data: {cache} ({data.episodes} episodes, {data.states} states)")
             return data
     t0 = time.perf_counter()
-    data = collect(scenario, episodes, seed=10_000 + seed, kick=kick)
+    data = collect(scenario, episodes, seed=10_000 + seed, kick=kick, gains=gains)
     data.expert = want
     log(f"expert data: {episodes} episodes, {data.states} states, "
         f"{time.perf_counter() - t0:.1f}s")
@@ -96,8 +98,14 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
     t0 = time.perf_counter()
     dev = resolve_device(device)
     torch.manual_seed(cfg.seed)
+    gains = gain_set(cfg.expert_gains)
+    if data is not None and data.expert and any(data.expert.get(k) != g
+                                                for k, g in expert_record(gains).items()):
+        raise ValueError(f"data labelled by expert {data.expert}, training with "
+                         f"{cfg.expert_gains!r} = {expert_record(gains)}")
     if data is None:
-        data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed, log=log, kick=cfg.kick)
+        data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed, log=log, kick=cfg.kick,
+                              gains=gains)
     model = build(kind, L, aggr=aggr, hidden=hidden)
     set_normalization(model, data)
     model.to(dev)
@@ -113,7 +121,7 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
         ctrl = TorchController.from_model(rollout_model, name=name)
         tk = time.perf_counter()
         new = collect(scenario, cfg.episodes_per_iter, seed=20_000 + 100 * cfg.seed + k,
-                      policy=ctrl, beta=beta)
+                      policy=ctrl, beta=beta, gains=gains)
         new.source[:] = k
         survived = float(new.alive[:, -1].mean())
         rollout_s = time.perf_counter() - tk
@@ -134,7 +142,7 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
         log(f"{name}: WARNING: {capped} of {len(fits)} fits were cut short by the wall-clock "
             f"safety cap: the weights depend on the machine's speed")
     meta = dict(dt=scenario.dt, rc=scenario.rc, training_scenario=scenario_record(scenario),
-                expert=expert_record(),
+                expert=expert_record(gains), expert_gains=cfg.expert_gains,
                 dataset=dict(episodes=data.episodes, states=data.states,
                              expert_episodes=int((data.source == 0).sum())),
                 epochs=int(sum(f["epochs"] for f in fits)),

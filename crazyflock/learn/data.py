@@ -123,7 +123,8 @@ class Dataset:
 
 
 def collect(scenario, batch: int, seed: int, policy=None, beta: float = 1.0,
-            kick: float = 0.0, kick_every: int = 100, progress=None) -> Dataset:
+            kick: float = 0.0, kick_every: int = 100, progress=None,
+            gains: ExpertGains = ExpertGains()) -> Dataset:
     """Fly `batch` episodes of `scenario` from seeded initial states and label every visited
     state with the expert. policy=None (or beta=1): the expert flies; otherwise the mixture
     u = beta u* + (1 - beta) policy(...). Collided episodes stop being recorded (alive mask).
@@ -150,7 +151,7 @@ def collect(scenario, batch: int, seed: int, policy=None, beta: float = 1.0,
         p_r, v_r = world.leader()
         X[:, t] = observe(world.p, world.v, p_r, v_r, obstacles, rc)
         adj[:, t] = neighbours(world.p, rc)
-        ue = expert_action(world.p, world.v, p_r, v_r, obstacles, rc, umax=scenario.umax)
+        ue = expert_action(world.p, world.v, p_r, v_r, obstacles, rc, gains, umax=scenario.umax)
         U[:, t] = ue
         alive[:, t] = world.alive
         if use_policy:
@@ -161,4 +162,4 @@ def collect(scenario, batch: int, seed: int, policy=None, beta: float = 1.0,
         if progress is not None:
             progress.update(1)
     return Dataset(X, adj, U, alive, np.zeros(batch, np.int64), np.full(batch, float(beta)),
-                   scenario_record(scenario), expert_record())
+                   scenario_record(scenario), expert_record(gains))
