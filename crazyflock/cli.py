@@ -42,6 +42,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["fly"]:
+        # first thing: a Ctrl-C while the imports below still run must stop the flight, not be lost
+        from crazyflock.station.operator import OPERATOR
+
+        OPERATOR.requests.clear()
+        OPERATOR.install()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

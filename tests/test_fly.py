@@ -2,8 +2,11 @@
 
 The policy here is a hand-built linear DroneStep ONNX graph (u = X_i W: neighbour and obstacle
 repulsion, damping, pull to the leader), so these tests need no trained model; it goes through
-the same PolicyRunner as the shipped STGNN. One flight (module fixture) checks completion, the
-log and the .rrd; the others check SIGINT, a dropped link and a geofence breach.
+the same PolicyRunner as the shipped STGNN. Most flights run with --lockstep (simulated clock:
+faster than real time, no timing flakes); a few stay in real time to keep exercising real timing
+and real signals: the completed flight (module fixture: completion, the log, the .rrd), SIGINT
+mid-flight and before takeoff, and the second SIGINT. tests/test_fault_campaign.py has the
+seeded fault scenarios.
 """
 
 from __future__ import annotations
@@ -112,8 +115,10 @@ def env(cache: Path) -> dict:
     return e
 
 
-def fly(args, cache, timeout=150):
-    return subprocess.run([sys.executable, "-m", "crazyflock.cli", "fly", *map(str, args)],
+def fly(args, cache, timeout=150, lockstep=True):
+    """`crazyflock fly ARGS` in a subprocess; a dry run in lockstep unless lockstep=False."""
+    args = [*map(str, args)] + (["--lockstep"] if lockstep and "--dry-run" in map(str, args) else [])
+    return subprocess.run([sys.executable, "-m", "crazyflock.cli", "fly", *args],
                           capture_output=True, text=True, timeout=timeout, env=env(cache), cwd=ROOT)
 
 
@@ -141,7 +146,7 @@ def cache(tmp_mod):
 def completed(tmp_mod, model, cache):
     path = test_flight(tmp_mod, model, name="complete", hover_s=4.0)
     log = tmp_mod / "log_complete"
-    r = fly([path, "--dry-run", "--log-dir", log], cache)
+    r = fly([path, "--dry-run", "--log-dir", log], cache, lockstep=False)    # real time
     return r, log
 
 
@@ -232,31 +237,83 @@ def test_sigint_before_takeoff_stops_cleanly(tmp_mod, model, cache):
     assert s["took_off"] is False and s["reason"] == "SIGTERM before takeoff: nothing flew"
 
 
+def test_sigint_at_process_start_aborts(tmp_mod, model, cache):
+    """A Ctrl-C 0.3 s after launch, while the imports still run, is not lost: nothing flies."""
+    path = test_flight(tmp_mod, model, name="atstart")
+    log = tmp_mod / "log_atstart"
+    p = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
+                          "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(cache),
+                         cwd=ROOT)
+    time.sleep(0.3)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=60)
+    assert p.returncode == 130, out + err
+    assert "Traceback" not in err and "takeoff to" not in out and "armed" not in out
+    assert "SIGINT before takeoff: nothing flew" in out + err
+
+
+def _figures(log: Path) -> dict:
+    """summary.json without what wall time decides (tick cost, connect time)."""
+    s = json.loads((log / "summary.json").read_text())
+    for k in ("tick_p50_ms", "tick_p99_ms", "tick_max_ms", "wall_s", "viz_frames_dropped"):
+        s.pop(k)
+    s["events"] = [e for e in s["events"] if not e["text"].startswith(("connected", "flight "))]
+    return s
+
+
+def test_lockstep_same_seed_same_flight(tmp_mod, model, cache):
+    logs = []
+    for k, seed in enumerate((0, 0, 1)):
+        path = test_flight(tmp_mod, model, name=f"lockstep{k}", dry_run={"seed": seed})
+        logs.append(tmp_mod / f"log_lockstep{k}")
+        r = fly([path, "--dry-run", "--no-rerun-save", "--log-dir", logs[-1]], cache)
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    a, b, c = (_figures(log) for log in logs)
+    assert a["clock"] == "lockstep" and a["completed"] and a["landed"] == 6
+    assert a["lockstep_late_handoffs"] == 0 and a["missed_deadlines"] == 0
+    a.pop("flight"), b.pop("flight"), c.pop("flight")
+    assert a == b
+    assert (logs[0] / "ticks.csv").read_bytes() == (logs[1] / "ticks.csv").read_bytes()
+    assert (logs[0] / "ticks.csv").read_bytes() != (logs[2] / "ticks.csv").read_bytes()   # seed 1
+
+
+def test_lockstep_needs_dry_run(tmp_mod, model, cache):
+    path = test_flight(tmp_mod, model, name="lsreal")
+    r = fly([path, "--lockstep", "--yes"], cache)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.strip() == "crazyflock fly: error: --lockstep: only with --dry-run (a simulated " \
+                               "clock needs the mock radio)"
+
+
 def test_dropped_link_the_others_land(tmp_mod, model, cache, monkeypatch):
     """In process, so the mock radio's ground truth can be checked: the others really are down
     with their motors off; the dropped drone's firmware watchdog stopped its motors."""
     import cflib.crtp
 
     from crazyflock.radio import FaultConfig, MockRadio
+    from crazyflock.station.clock import LockstepClock
     from crazyflock.station.config import load_flight
     from crazyflock.station.flight import EXIT_SAFETY, FlightRunner
 
     monkeypatch.setenv("CRAZYFLOCK_TOC_CACHE", str(cache))
-    # fault times count from the drone's first connect: preflight ~7 s, takeoff 2 s -> mid-flight
+    # fault times count from the drone's first connect: preflight ~6 s, takeoff 2 s -> mid-flight
     lost = "radio://0/80/2M/E7E7E7E703"
     path = test_flight(tmp_mod, model, name="linkdrop",
                        dry_run={"drones": {lost: {"link_drop_at_s": 12.5}}})
     flight = load_flight(path)
     cflib.crtp.init_drivers()
-    radio = MockRadio(seed=0)
+    radio = MockRadio(seed=0, lockstep=True)
     for d in flight.spec.drones:
         radio.add_drone(d.uri, position=(*d.start, 0.0),
                         faults=FaultConfig.from_dict(flight.faults_for(d.uri)))
     radio.install()
     try:
-        runner = FlightRunner(flight, tmp_mod / "log_linkdrop", dry_run=True, out=lambda s: None)
+        runner = FlightRunner(flight, tmp_mod / "log_linkdrop", dry_run=True, out=lambda s: None,
+                              clock=LockstepClock(radio))
         code = runner.run()
-        time.sleep(2.5)                          # past the firmware's 2 s watchdog
+        for _ in range(250):                     # 2.5 simulated s: past the firmware's 2 s watchdog
+            radio.step()
         truth = {u: radio.true_state(u) for u in flight.uris}
     finally:
         radio.uninstall()
@@ -344,7 +401,7 @@ def test_bad_firmware_param_stops_before_arming(tmp_mod, model, cache):
                     reason="models/stgnn_l3.onnx not built yet")
 def test_six_obstacle_dry_run_with_the_shipped_policy(tmp_path):
     log = tmp_path / "log"
-    r = fly([SIX, "--dry-run", "--log-dir", log], tmp_path / "toc", timeout=300)
+    r = fly([SIX, "--dry-run", "--log-dir", log], tmp_path / "toc", timeout=300, lockstep=False)
     s = json.loads((log / "summary.json").read_text())
     assert r.returncode == 0, (s.get("reason"), r.stdout[-2000:])
     assert s["completed"] and s["landed"] == 6 and s["collisions"] == 0

@@ -86,4 +86,12 @@ def test_radio_budget_per_dongle():
     uris = [f"radio://0/80/2M/E7E7E7E70{i}" for i in range(1, 7)] + ["radio://1/40/2M/E7E7E7E707",
                                                                       "udp://127.0.0.1:19850"]
     b = radio_budget(uris, 100.0)
-    assert [(r["radio"], r["drones"], r["packets_per_s"]) for r in b] == [(0, 6, 720.0), (1, 1, 120.0)]
+    assert [(r["radio"], r["drones"], r["packets_per_s"]) for r in b] == [(0, 6, 660.0), (1, 1, 110.0)]
+
+
+def test_operator_findings():
+    assert sf.operator_findings(None, False) == []
+    (f,) = sf.operator_findings("SIGINT", False)
+    assert f.action == sf.INTERRUPT and f.reason == "SIGINT"
+    (f,) = sf.operator_findings("SIGTERM", True)
+    assert f.action == sf.ESTOP and f.reason == "second SIGTERM"

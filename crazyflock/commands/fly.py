@@ -1,8 +1,14 @@
-"""`crazyflock fly FLIGHT.yaml [--dry-run] [--rerun] [--rerun-save F] [--log-dir D] [--yes]`.
+"""`crazyflock fly FLIGHT.yaml [--dry-run [--lockstep]] [--rerun] [--rerun-save F] [--log-dir D] [--yes]`.
 
 Validates the flight file completely before any link opens (exit 2 on bad input), then flies it:
 on real Crazyflies over Crazyradio, or with --dry-run on the mock radio through the same code
-(only difference: the mock radio's cflib driver is installed before connecting).
+(only difference: the mock radio's cflib driver is installed before connecting). With
+--lockstep the dry run runs on a simulated clock: the mock's firmware time advances with the
+station's ticks, so the flight runs as fast as the CPU allows and a seed gives the same flight.
+
+A SIGINT / SIGTERM is heard from the moment the command starts (`crazyflock.cli` installs the
+operator's handler first thing): before takeoff nothing flies (exit 130), after it every drone
+lands; a second one is an emergency stop.
 
 Exit codes: 0 flight completed and every drone landed; 1 a safety action landed the flight;
 2 bad input (flight file, parameter file, model, arguments); 3 setup/preflight failed (nothing
@@ -36,6 +42,9 @@ def add_arguments(parser):
                         help="real flight: do not ask for confirmation")
     parser.add_argument("--check", action="store_true",
                         help="validate the flight file and exit (no link opened)")
+    parser.add_argument("--lockstep", action="store_true",
+                        help="dry run on a simulated clock: the mock radio steps with the station's "
+                             "ticks (faster than real time, the same seed gives the same flight)")
 
 
 def _print_errors(exc: UserError) -> int:
@@ -44,13 +53,27 @@ def _print_errors(exc: UserError) -> int:
     return 2
 
 
+def _interrupted(operator) -> int:
+    print(f"crazyflock fly: {operator.stop_requested} before takeoff: nothing flew", file=sys.stderr)
+    return 130
+
+
 def run(args) -> int:
+    from crazyflock.station.operator import OPERATOR
+
+    if OPERATOR.stop_requested:
+        return _interrupted(OPERATOR)
     from crazyflock.station.config import load_flight
 
     try:
         flight = load_flight(args.flight)
     except UserError as exc:
         return _print_errors(exc)
+    if OPERATOR.stop_requested:
+        return _interrupted(OPERATOR)
+    if args.lockstep and not args.dry_run:
+        return _print_errors(UserError("--lockstep: only with --dry-run (a simulated clock needs "
+                                       "the mock radio)"))
     spec = flight.spec
     if args.rerun_save and not str(args.rerun_save).endswith(".rrd"):
         return _print_errors(UserError(f"--rerun-save: {args.rerun_save}: expected a .rrd file name"))
@@ -71,6 +94,8 @@ def run(args) -> int:
         if sys.stdin.readline().strip() != "fly":
             print("not confirmed: nothing flew", file=sys.stderr)
             return 2
+    if OPERATOR.stop_requested:
+        return _interrupted(OPERATOR)
     log_dir = Path(args.log_dir) if args.log_dir else (   # flights/logs/ for flights/*.yaml
         Path(args.flight).parent / "logs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{spec.name}")
     try:
@@ -97,7 +122,7 @@ def run(args) -> int:
     if args.dry_run:
         from crazyflock.radio import FaultConfig, MockRadio
 
-        radio = MockRadio(seed=spec.dry_run.seed)
+        radio = MockRadio(seed=spec.dry_run.seed, lockstep=args.lockstep)
         for d in spec.drones:
             faults = FaultConfig.from_dict(flight.faults_for(d.uri), where=f"{args.flight}:dry_run")
             radio.add_drone(d.uri, position=(d.start[0], d.start[1], 0.0), yaw=d.yaw_deg,
@@ -118,20 +143,13 @@ def run(args) -> int:
             return _print_errors(UserError(f"--rerun/--rerun-save: cannot start rerun logging "
                                            f"({str(exc).splitlines()[0] if str(exc) else exc!r})"))
 
+    from crazyflock.station.clock import LockstepClock
     from crazyflock.station.flight import FlightRunner
 
-    runner = FlightRunner(flight, log_dir, viz=viz, dry_run=args.dry_run)
-
-    def on_signal(signum, frame):
-        name = signal.Signals(signum).name
-        if runner._stop_requested is None:
-            print(f"\n{name}: landing all drones (send again for an EMERGENCY STOP)",
-                  file=sys.stderr, flush=True)
-        else:
-            print(f"\n{name} again: EMERGENCY STOP", file=sys.stderr, flush=True)
-        runner.request_stop(name)
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    clock = LockstepClock(radio) if args.lockstep else None
+    runner = FlightRunner(flight, log_dir, viz=viz, dry_run=args.dry_run, clock=clock,
+                          operator=OPERATOR)
+    old = OPERATOR.install()          # (already installed by the CLI; here for in-process callers)
     try:
         code = runner.run()
     finally:

@@ -43,10 +43,14 @@ class MockDriver(CRTPDriver):
         put = self.in_queue.put
 
         def deliver(header, data):
+            self._delivered += 1
             put(CRTPPacket(header, data))
 
+        self._delivered = self._got = self._handled = 0
         self._link = self.radio.open_link(drone, deliver, link_error_callback,
                                           radio_link_statistics_callback)
+        # lockstep: quiet once cflib's reader thread came back for more after the last packet
+        self._link.quiet = lambda: self._handled == self._delivered
 
     def send_packet(self, pk):
         link = self._link
@@ -59,14 +63,19 @@ class MockDriver(CRTPDriver):
         if self._link is None:                 # closed: let cflib's reader thread wind down now
             time.sleep(0.005 if wait else 0.0)
             return None
+        self._handled = self._got        # the reader is back: what it got before is handled
         try:
             if wait == 0:
-                return self.in_queue.get(False)
-            if wait < 0:
-                return self.in_queue.get(True)
-            return self.in_queue.get(True, wait)
+                pk = self.in_queue.get(False)
+            elif wait < 0:
+                pk = self.in_queue.get(True)
+            else:
+                pk = self.in_queue.get(True, wait)
         except queue.Empty:
             return None
+        if pk is not None:
+            self._got += 1
+        return pk
 
     def close(self):
         link, self._link = self._link, None

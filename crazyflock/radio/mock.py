@@ -95,7 +95,8 @@ class Link:
         self.up_due = 0.0                 # FIFO delay lines (latency + jitter keep order)
         self.down_due = 0.0
         self.sent = self.lost_up = self.recv = self.lost_down = 0
-        self._win = [0, 0, 0, 0, time.monotonic()]   # stats window: up, lostup, down, lostdown
+        self._win = [0, 0, 0, 0, radio.now()]   # stats window: up, lostup, down, lostdown
+        self.quiet = lambda: True         # the client handled all it was delivered (lockstep)
 
     def send(self, header: int, data: bytes) -> None:
         """Uplink: a packet from the client to the drone."""
@@ -146,11 +147,20 @@ class MockRadio:
     >>> radio.install()   # after cflib.crtp.init_drivers()
     """
 
-    def __init__(self, seed: int = 0, tick_s: float = TICK_S, kernel: str = "auto"):
+    def __init__(self, seed: int = 0, tick_s: float = TICK_S, kernel: str = "auto",
+                 lockstep: bool = False):
         _warm_up_once()
+        # lockstep: no simulation thread; firmware time advances only in step() (one tick each),
+        # driven by the ground station's clock (crazyflock.station.clock.LockstepClock)
+        self.lockstep = lockstep
+        self._sim_t = 0.0
+        self._reporting = 0               # link-error reports still running in their threads
         self._lock = threading.RLock()
         self.rng = np.random.default_rng(seed)
         self.f = Fleet(self.rng, kernel=kernel)
+        # loss / jitter dice: in lockstep apart from the physics noise, so that cflib's latency
+        # ping (paced by wall time) cannot shift the noise a lockstep flight draws
+        self._link_rng = np.random.default_rng([seed, 1]) if lockstep else self.rng
         self.drones: list[_Drone] = []
         self._by_uri: dict[str, _Drone] = {}
         self.tick_s = tick_s
@@ -201,6 +211,8 @@ class MockRadio:
         return i
 
     def now(self) -> float:
+        if self.lockstep:
+            return self._sim_t
         return time.monotonic() - self.t0
 
     def uris(self) -> list[str]:
@@ -337,8 +349,16 @@ class MockRadio:
         connection_lost handlers then run there, never in the simulation thread)."""
         if not link.closed and link.on_error is not None:
             cb = link.on_error
-            threading.Thread(target=cb, args=("Too many packets lost",), name="MockRadioLinkError",
-                             daemon=True).start()
+
+            def report():
+                try:
+                    cb("Too many packets lost")
+                finally:
+                    with self._lock:
+                        self._reporting -= 1
+            with self._lock:
+                self._reporting += 1
+            threading.Thread(target=report, name="MockRadioLinkError", daemon=True).start()
 
     def _uplink(self, link: Link, header: int, data: bytes) -> None:
         d = link.drone
@@ -349,11 +369,11 @@ class MockRadio:
             link.sent += 1
             link._win[0] += 1
             if (fl.uplink_loss and _droppable(link, header)
-                    and self.rng.random() < fl.uplink_loss):
+                    and self._link_rng.random() < fl.uplink_loss):
                 link.lost_up += 1
                 link._win[1] += 1
                 return
-            if fl.latency_ms or fl.jitter_ms:
+            if (fl.latency_ms or fl.jitter_ms) and self._delays(header):
                 due = self._due(link, "up_due", fl)
                 self._schedule(due, lambda: self._handle(link, header, data))
             else:
@@ -379,12 +399,12 @@ class MockRadio:
         fl = d.faults
         link._win[2] += 1
         if (fl.downlink_loss and _droppable(link, header)
-                and self.rng.random() < fl.downlink_loss):
+                and self._link_rng.random() < fl.downlink_loss):
             link.lost_down += 1
             link._win[3] += 1
             return
         link.recv += 1
-        if fl.latency_ms or fl.jitter_ms:
+        if (fl.latency_ms or fl.jitter_ms) and self._delays(header):
             due = self._due(link, "down_due", fl)
             self._schedule(due, lambda: link.alive and link.deliver(header, data))
         elif self._outbox is not None:     # the simulation tick: after its work (fewer GIL handoffs)
@@ -394,7 +414,7 @@ class MockRadio:
 
     def _due(self, link, attr, fl):
         now = self.now()
-        jit = self.rng.random() * fl.jitter_ms if fl.jitter_ms else 0.0
+        jit = self._link_rng.random() * fl.jitter_ms if fl.jitter_ms else 0.0
         due = max(getattr(link, attr), now + (fl.latency_ms + jit) / 1000.0)
         setattr(link, attr, due)
         return due
@@ -402,7 +422,7 @@ class MockRadio:
     def _schedule(self, due: float, fn) -> None:
         with self._lock:
             heapq.heappush(self._delay_heap, (due, next(self._seq), fn))
-            if self._delay_thread is None:
+            if self._delay_thread is None and not self.lockstep:   # lockstep: step() runs them
                 self._delay_thread = threading.Thread(target=self._delay_loop, name="MockRadioDelay",
                                                       daemon=True)
                 self._delay_thread.start()
@@ -438,9 +458,47 @@ class MockRadio:
 
     # ------------------------------------------------------------- sim thread
     def _ensure_thread(self):
-        if self._thread is None:
+        if self._thread is None and not self.lockstep:
             self._thread = threading.Thread(target=self._run, name="MockRadioSim", daemon=True)
             self._thread.start()
+
+    # ---------------------------------------------------------------- lockstep
+    def step(self) -> float:
+        """Lockstep: advance firmware time by one tick (physics, faults, due log blocks, delayed
+        packets); returns the new time. The packets go to the clients' queues before it returns."""
+        if not self.lockstep:
+            raise RuntimeError("MockRadio.step() needs MockRadio(lockstep=True)")
+        with self._lock:
+            t = round(self._sim_t + self.tick_s, 9)
+            self._run_due(t)                          # what the station sent since the last tick
+            self._sim_t = t
+            self._tick(t, self.tick_s)
+            self._run_due(t + self.tick_s - 1e-9)     # this tick's packets, delayed by < a tick
+        self._run_pending()
+        return t
+
+    def _delays(self, header: int) -> bool:
+        """Latency faults delay this packet. Lockstep: only the streamed traffic; a request /
+        reply exchange (connect, parameters, log setup, supervisor) takes no simulated time, as
+        firmware time stands still while the station waits for replies."""
+        return not self.lockstep or _lossy(header)
+
+    def _run_due(self, t: float) -> None:
+        while self._delay_heap and self._delay_heap[0][0] <= t:
+            _, _, fn = heapq.heappop(self._delay_heap)
+            fn()
+
+    def wait_quiet(self, timeout: float = 5.0) -> bool:
+        """Lockstep: wait (wall time) until every client has handled every packet delivered so far
+        (each link's `quiet()`, set by its driver) and no link-error report is still running.
+        False on timeout."""
+        end = time.monotonic() + timeout
+        links = [d.link for d in self.drones]      # plain reads: no lock, the readers run freely
+        while self._reporting > 0 or not all(ln is None or not ln.alive or ln.quiet() for ln in links):
+            if time.monotonic() > end:
+                return False
+            time.sleep(2e-5)
+        return True
 
     def _run(self):
         self.sim_thread_id = threading.get_native_id()
@@ -514,7 +572,7 @@ class MockRadio:
                 f.ocv[i] = min(f.ocv[i], LOW_BATTERY_V)
 
     def _stats(self, t):
-        now = time.monotonic()
+        now = self.now()
         for d in self.drones:
             link = d.link
             if link is None or link.on_stats is None or not link.alive:

@@ -1,12 +1,12 @@
-"""The flight sequence, one tick loop, and the landing path every exit goes through.
+"""The flight sequence and its tick loop: the units of the station, wired together.
 
 connect (parallel, cached TOCs) -> firmware params (write, read back) -> log blocks -> preflight
--> radio budget -> arm -> high-level takeoff -> flocking loop at the control rate -> hover ->
-notify-setpoint-stop + high-level land -> stop motors, disarm -> close links.
+-> radio budget -> arm -> takeoff -> tick loop at the control rate -> disarm -> close links.
 
-Each tick of the loop: snapshot the latest log-block states -> safety findings -> policy frame ->
-one batched `PolicyRunner.step` -> integrate u into velocity (or position) setpoints -> clamp ->
-stream -> CSV row per drone -> rerun (from a worker thread, so drawing never costs a deadline).
+Each tick: clock -> link.snapshot() -> safety findings (and the operator's) -> mission.step()
+-> policy + shaping (when the mission flies) -> fleet.apply() -> recorder. The clock is the one
+source of time (real, or lockstep on the mock radio); the mission decides, the fleet is the only
+code that commands the drones, the recorder keeps ticks.csv, summary.json and the viz hand-off.
 
 The runner never calls sys.exit: `run()` returns an exit code and always writes summary.json.
 """
@@ -14,25 +14,37 @@ The runner never calls sys.exit: `run()` returns an exit code and always writes 
 from __future__ import annotations
 
 import math
-import queue
 import sys
-import threading
 import time
 import traceback
 from pathlib import Path
 
 import numpy as np
 
+from crazyflock.station import preflight as pf
 from crazyflock.station import safety as sf
+from crazyflock.station.clock import RealClock
 from crazyflock.station.config import Flight
-from crazyflock.station.flightlog import FlightLog
+from crazyflock.station.fleet import Fleet
 from crazyflock.station.link import SwarmLink, radio_budget
+from crazyflock.station.mission import (  # noqa: F401 -- exit codes and constants re-exported
+    AIRBORNE_PHASES,
+    EXIT_EMERGENCY,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_SAFETY,
+    EXIT_SETUP,
+    FLOCK,
+    LANDED_Z,
+    SETTLE_S,
+    TAKEOFF_TOL_Z,
+    Mission,
+    Plan,
+)
+from crazyflock.station.operator import Operator
 from crazyflock.station.params import apply_and_verify
-
-EXIT_OK, EXIT_SAFETY, EXIT_SETUP, EXIT_INTERRUPTED, EXIT_EMERGENCY = 0, 1, 3, 130, 4
-LANDED_Z = 0.08          # m above the start height: counts as on the ground
-SETTLE_S = 1.0           # after a drone is lost, the others keep flocking (around it) this long
-TAKEOFF_TOL_Z = 0.15     # m: every drone within this of the altitude before flocking starts
+from crazyflock.station.recorder import Recorder
+from crazyflock.station.shaping import Shaper, climb
 
 
 class Abort(Exception):
@@ -45,82 +57,82 @@ class Abort(Exception):
 
 class FlightRunner:
     def __init__(self, flight: Flight, log_dir: Path, *, viz=None, dry_run: bool = False,
-                 out=None, policy=None):
+                 out=None, policy=None, clock=None, operator: Operator | None = None):
         self.f = flight
         self.spec = flight.spec
         self.log_dir = Path(log_dir)
-        self.viz = viz
         self.dry_run = dry_run
-        self.out = out or (lambda s: print(s, flush=True))
         self.policy = policy if policy is not None else flight.runner
         self.n = flight.n
         self.labels = flight.labels
-        self.log = FlightLog(self.log_dir)
-        self.t0 = time.monotonic()
-        self._stop_requested: str | None = None
-        self._emergency = False
-        self._viz_q: queue.Queue | None = None
-        self.events: list[dict] = []
-        self.summary: dict = {}
+        self.clock = clock if clock is not None else RealClock()
+        self.operator = operator if operator is not None else Operator()
+        self.rec = Recorder(self.log_dir, self.clock, out, viz)
         self.link: SwarmLink | None = None
+        self.fleet: Fleet | None = None
+        self.mission = Mission(self.n, self.labels, Plan.from_flight(flight))
+        self.armed = False
 
-    # ------------------------------------------------------------------ signals (main thread)
+    # ------------------------------------------------------------------ operator, events
     def request_stop(self, reason: str) -> None:
         """First SIGINT/SIGTERM: controlled landing. Second: emergency stop."""
-        if self._stop_requested is None:
-            self._stop_requested = reason
-        else:
-            self._emergency = True
+        self.operator.request(reason)
 
-    # ------------------------------------------------------------------ events
+    @property
+    def summary(self) -> dict:
+        return self.rec.summary
+
+    @property
+    def events(self) -> list[dict]:
+        return self.rec.events
+
     def event(self, text: str, level: str = "info") -> None:
-        t = time.monotonic() - self.t0
-        self.events.append({"t": round(t, 3), "level": level, "text": text})
-        self.log.event(t, level, text)
-        if self._viz_q is not None:
-            self._viz_put(("event", t, text, level))
-        elif self.viz is not None:
-            self.viz.event(t, text, level)
-        prefix = {"warning": "warning: ", "error": "ERROR: "}.get(level, "")
-        self.out(f"[{t:7.2f}s] {prefix}{text}")
+        self.rec.event(text, level)
+
+    def _stopping(self) -> bool:
+        return self.operator.stop_requested is not None
 
     # ------------------------------------------------------------------ the whole flight
     def run(self) -> int:
         code = EXIT_SETUP
-        self.summary = {"flight": self.spec.name, "drones": self.n, "uris": self.f.uris,
-                        "dry_run": self.dry_run, "completed": False, "landed": 0,
-                        "took_off": False, "reason": None, "collisions": 0, "dmin": None,
-                        "tick_p50_ms": None, "tick_p99_ms": None, "missed_deadlines": 0,
-                        "packets_sent": 0, "packets_lost": 0, "metrics": {}}
-        self._start_viz_worker()
+        self.rec.summary.update({
+            "flight": self.spec.name, "drones": self.n, "uris": self.f.uris, "dry_run": self.dry_run,
+            "clock": "lockstep" if self.clock.lockstep else "real", "completed": False, "landed": 0,
+            "took_off": False, "reason": None, "collisions": 0, "dmin": None, "tick_p50_ms": None,
+            "tick_p99_ms": None, "missed_deadlines": 0, "packets_sent": 0, "packets_lost": 0,
+            "metrics": {}, "command_errors": []})
+        self.rec.start_viz(self.spec.arena.min, self.spec.arena.max, self.f.obstacles,
+                           self.spec.altitude_m + 0.2)
         try:
             code = self._run()
         except Abort as exc:
             self.summary["reason"] = str(exc)
             self.event(str(exc), "error")
             code = exc.code
+            self._disarm()
         except Exception as exc:  # noqa: BLE001 -- a bug must still close links and log
             self.summary["reason"] = f"internal error: {exc!r}"
             self.event(f"internal error: {exc!r} (see traceback.txt)", "error")
             (self.log_dir / "traceback.txt").write_text(traceback.format_exc())
             code = EXIT_SAFETY if self.summary.get("took_off") else EXIT_SETUP
+            self._disarm()
         finally:
             if self.link is not None:
+                self.clock.settle()
                 if not self.summary.get("took_off"):
                     self.summary["packets_sent"] = int(self.link.packets_sent.sum())
                     self.summary["packets_lost"] = int(self.link.state_missed.sum())
                 self.link.close()
+            if self.fleet is not None:
+                self.summary["command_errors"] = self.fleet.error_list()
             self.summary["exit_code"] = code
-            self.summary["events"] = self.events
-            self.summary["duration_s"] = round(time.monotonic() - self.t0, 3)
-            self.log.write_summary(self.summary)
-            self.log.close()
-            self._stop_viz_worker()
+            self.rec.write_summary()
+            self.rec.close()
         return code
 
     def _check_stop(self) -> None:
-        if self._stop_requested:
-            raise Abort(f"{self._stop_requested} before takeoff: nothing flew", EXIT_INTERRUPTED)
+        if self._stopping():
+            raise Abort(f"{self.operator.stop_requested} before takeoff: nothing flew", EXIT_INTERRUPTED)
 
     def _fail(self, what: str, errors: dict, code=EXIT_SETUP) -> None:
         self._check_stop()
@@ -131,38 +143,76 @@ class FlightRunner:
             raise Abort(f"{what} failed for {len(errors)} of {self.n} drones: nothing flew", code)
 
     def _run(self) -> int:
-        f, s = self.f, self.spec.safety
+        self._check_stop()
         self.event(f"flight {self.spec.name}: {self.n} drones, "
-                   f"{'dry run on the mock radio' if self.dry_run else 'REAL drones'}, "
-                   f"log {self.log_dir}")
+                   f"{'dry run on the mock radio' if self.dry_run else 'REAL drones'}"
+                   f"{' (lockstep clock)' if self.clock.lockstep else ''}, log {self.log_dir}")
         if hasattr(self.policy, "describe"):
             self.event(f"policy {self.policy.describe()}")
-        # 1. connect all in parallel (cached TOCs)
-        t = time.monotonic()
-        self.link = link = SwarmLink(f.uris, self.spec.control.rate_hz, self.event,
-                                     stop=lambda: bool(self._stop_requested))
-        self._fail("connect", link.open())
-        self.event(f"connected {self.n} drones in {time.monotonic() - t:.2f} s")
+        self._connect()
         self._check_stop()
-        # 2. firmware parameters: write, read back, compare
-        if f.params is not None:
-            probs = {}
-
-            def apply(scf, i):
-                p = apply_and_verify(scf.cf, f.params_for(i))
-                if p:
-                    probs[f.uris[i]] = RuntimeError("; ".join(p))
-            errs = link.parallel(apply, timeout=20.0)
-            errs.update(probs)
-            self._fail(f"firmware parameters ({f.param_path})", errs)
-            self.event(f"firmware parameters verified on every drone ({f.param_path})")
+        self._params()
         self._check_stop()
-        # 3. log blocks
-        self._fail("log blocks", link.start_logging())
+        self._fail("log blocks", self.link.start_logging())
         self._preflight()
         self._check_stop()
-        # 4. radio budget
-        for r in radio_budget(f.uris, self.spec.control.rate_hz):
+        self._radio_budget()
+        self._arm()
+        self._check_stop()
+        return self._fly()
+
+    # ------------------------------------------------------------------ setup stages
+    def _connect(self) -> None:
+        t = time.monotonic()
+        self.link = link = SwarmLink(self.f.uris, self.spec.control.rate_hz, self.event,
+                                     stop=self._stopping, clock=self.clock)
+        self._fail("connect", link.open())
+        self.fleet = Fleet([link.scf[u].cf for u in self.f.uris], self.labels, self.event,
+                           now=self.rec.t)
+        self.event(f"connected {self.n} drones in {time.monotonic() - t:.2f} s")
+
+    def _params(self) -> None:
+        f = self.f
+        if f.params is None:
+            return
+        probs = {}
+
+        def apply(scf, i):
+            p = apply_and_verify(scf.cf, f.params_for(i))
+            if p:
+                probs[f.uris[i]] = RuntimeError("; ".join(p))
+        errs = self.link.parallel(apply, timeout=20.0)
+        errs.update(probs)
+        self._fail(f"firmware parameters ({f.param_path})", errs)
+        self.event(f"firmware parameters verified on every drone ({f.param_path})")
+
+    def _preflight(self) -> None:
+        s, link = self.spec.safety, self.link
+        self._fail("preflight", link.parallel(pf.check_firmware))
+        self.event("preflight: resetting estimators and waiting for convergence")
+        slow = pf.reset_estimators(link, self.clock, s.estimator_timeout_s, self._stopping)
+        self._fail("preflight", {self.f.uris[i]: RuntimeError(
+            f"estimator did not converge within {s.estimator_timeout_s:g} s (base stations "
+            "visible? geometry calibrated?)") for i in slow})
+        if not pf.wait_states(link, self.clock, 3.0, self._stopping):
+            self._check_stop()
+            missing = [self.labels[i] for i in np.flatnonzero(~np.isfinite(link.snapshot().vbat))]
+            raise Abort(f"preflight: no state/status log data from {', '.join(missing)}", EXIT_SETUP)
+        self.clock.sleep(pf.FRESH_S)   # a few fresh samples after the reset
+        self._check_stop()
+        snap = link.snapshot()
+        problems = pf.ground_problems(snap, self.f, s) + pf.supervisor_problems(link, self.labels)
+        if problems:
+            for p in problems:
+                self.event(f"preflight: {p}", "error")
+            raise Abort(f"preflight failed ({len(problems)} problems): nothing flew", EXIT_SETUP)
+        self.event(f"preflight passed: {self.n} drones, battery {np.nanmin(snap.vbat):.2f}-"
+                   f"{np.nanmax(snap.vbat):.2f} V, position variance <= {np.nanmax(snap.var):.2g} m^2")
+
+    def _radio_budget(self) -> None:
+        s, rate = self.spec.safety, self.spec.control.rate_hz
+        budget = radio_budget(self.f.uris, rate)
+        for r in budget:
             txt = (f"Crazyradio {r['radio']}: {r['drones']} drones on channel(s) "
                    f"{', '.join(map(str, r['channels']))}: about {r['packets_per_s']:.0f} packets/s "
                    f"(safe limit {s.radio_max_packets_per_s:g})")
@@ -173,546 +223,221 @@ class FlightRunner:
             if len(r["channels"]) > 1:
                 self.event(f"Crazyradio {r['radio']} serves several channels: each switch costs "
                            "time; put a radio's drones on one channel", "warning")
-        self.summary["radio_budget"] = radio_budget(f.uris, self.spec.control.rate_hz)
-        # 5. arm
-        self._arm()
-        self._check_stop()
-        # 6. fly
-        return self._fly()
-
-    # ------------------------------------------------------------------ preflight
-    def _preflight(self) -> None:
-        """Per drone: protocol, Lighthouse deck, estimator converged, battery, base stations,
-        position (arena, obstacles, start, each other), supervisor can arm."""
-        s = self.spec.safety
-        from cflib.utils.reset_estimator import reset_estimator
-
-        def one(scf, i):
-            cf = scf.cf
-            label = self.labels[i]
-            proto = cf.platform.get_protocol_version()
-            if proto < 7:
-                raise RuntimeError(f"firmware too old: CRTP protocol {proto}, need >= 7 "
-                                   "(supervisor state); update the Crazyflie firmware")
-            el = cf.param.toc.get_element_by_complete_name("deck.bcLighthouse4")
-            if el is None or str(cf.param.get_value("deck.bcLighthouse4")) not in ("1",):
-                raise RuntimeError("no Lighthouse deck detected (deck.bcLighthouse4 != 1)")
-            done = threading.Event()
-            err: list[BaseException] = []
-
-            def reset():
-                try:
-                    reset_estimator(scf)
-                except BaseException as exc:  # noqa: BLE001
-                    err.append(exc)
-                done.set()
-            threading.Thread(target=reset, daemon=True, name=f"reset-{label}").start()
-            if not done.wait(s.estimator_timeout_s):
-                raise RuntimeError(f"estimator did not converge within {s.estimator_timeout_s:g} s "
-                                   "(base stations visible? geometry calibrated?)")
-            if err:
-                raise err[0]
-        self.event("preflight: resetting estimators and waiting for convergence")
-        real_stdout = sys.stdout
-        sys.stdout = _DropLines(real_stdout, "Waiting for estimator")  # cflib prints progress
-        try:
-            errs = self.link.parallel(one, timeout=s.estimator_timeout_s + 5.0)
-        finally:
-            sys.stdout = real_stdout
-        self._fail("preflight", errs)
-        if not self.link.wait_states(3.0):
-            missing = [self.labels[i] for i in np.flatnonzero(~np.isfinite(self.link.snapshot().vbat))]
-            raise Abort(f"preflight: no state/status log data from {', '.join(missing)}", EXIT_SETUP)
-        time.sleep(0.3)   # a few fresh samples after the reset
-        snap = self.link.snapshot()
-        problems = []
-        lo, hi = np.array(self.spec.arena.min), np.array(self.spec.arena.max)
-        batt_min = s.min_battery_v + 0.3
-        for i, lab in enumerate(self.labels):
-            p = snap.pos[i]
-            if snap.vbat[i] < batt_min:
-                problems.append(f"{lab}: battery {snap.vbat[i]:.2f} V on the ground, need >= "
-                                f"{batt_min:.2f} V (safety.min_battery_v + 0.3)")
-            if snap.bs_active[i] >= 0 and snap.bs_active[i] < s.min_base_stations:
-                problems.append(f"{lab}: sees {snap.bs_active[i]} Lighthouse base stations, need "
-                                f">= {s.min_base_stations}")
-            if snap.var[i] > s.max_position_variance:
-                problems.append(f"{lab}: position variance {snap.var[i]:.3g} m^2 above "
-                                f"{s.max_position_variance:g}")
-            if not (lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1]):
-                problems.append(f"{lab}: at ({p[0]:.2f}, {p[1]:.2f}), outside the arena")
-            for k, o in enumerate(self.f.obstacles):
-                if math.dist(p[:2], o[:2]) < o[2] + s.min_separation_m / 2:
-                    problems.append(f"{lab}: at ({p[0]:.2f}, {p[1]:.2f}), too close to obstacles[{k}]")
-            dstart = math.dist(p[:2], self.f.starts[i])
-            if dstart > s.start_tolerance_m:
-                problems.append(f"{lab}: at ({p[0]:.2f}, {p[1]:.2f}), {dstart:.2f} m from its start "
-                                f"({self.f.starts[i][0]:g}, {self.f.starts[i][1]:g}); wrong drone "
-                                f"or wrong place? (safety.start_tolerance_m {s.start_tolerance_m:g})")
-        d = sf.pair_distances(snap.pos)
-        for i in range(self.n):
-            for j in range(i):
-                if d[i, j] < s.min_separation_m:
-                    problems.append(f"{self.labels[i]}-{self.labels[j]}: {d[i, j]:.3f} m apart, "
-                                    f"below safety.min_separation_m {s.min_separation_m:g}")
-        for i, lab in enumerate(self.labels):
-            bits = self.link.supervisor_bits(i)
-            if bits < 0:
-                problems.append(f"{lab}: no supervisor state (neither the supervisor port nor "
-                                "supervisor.info answered)")
-                continue
-            states = self.link.scf[self.f.uris[i]].cf.supervisor.decode_bitfield(bits)
-            bad = [st for st in ("Is locked", "Is tumbled", "Is crashed", "Is armed") if st in states]
-            if bad or "Can be armed" not in states:
-                problems.append(f"{lab}: supervisor says it cannot be armed (state: "
-                                f"{', '.join(states) or 'none'}); restart the drone")
-        if problems:
-            for p in problems:
-                self.event(f"preflight: {p}", "error")
-            raise Abort(f"preflight failed ({len(problems)} problems): nothing flew", EXIT_SETUP)
-        self.event(f"preflight passed: {self.n} drones, battery {np.nanmin(snap.vbat):.2f}-"
-                   f"{np.nanmax(snap.vbat):.2f} V, position variance <= {np.nanmax(snap.var):.2g} m^2")
+        self.summary["radio_budget"] = budget
 
     def _arm(self) -> None:
-        from cflib.crazyflie.supervisor import BIT_CAN_FLY, BIT_IS_ARMED
-
-        def arm(scf, i):
-            scf.cf.supervisor.send_arming_request(True)
-            end = time.monotonic() + 3.0
-            while True:
-                time.sleep(0.15)
-                bits = self.link.supervisor_bits(i, tries=1)
-                if bits > 0 and bits >> BIT_IS_ARMED & 1 and bits >> BIT_CAN_FLY & 1:
-                    return
-                if time.monotonic() > end:
-                    raise RuntimeError("did not arm within 3 s (supervisor: armed and can fly)")
-                scf.cf.supervisor.send_arming_request(True)
-        errs = self.link.parallel(arm, timeout=6.0)
-        if errs:
-            self.link.parallel(lambda scf, i: scf.cf.supervisor.send_arming_request(False))
-        self._fail("arming", errs)
+        self.armed = True
+        late = pf.arm(self.link, self.fleet, self.clock, self._stopping)
+        self._fail("arming", {self.f.uris[i]: RuntimeError(
+            f"did not arm within {pf.ARM_TIMEOUT_S:g} s (supervisor: armed and can fly)") for i in late})
         self.event("armed: every supervisor says it can fly")
+
+    def _disarm(self) -> None:
+        """Disarm every drone that was sent an arming request (failures are logged)."""
+        if self.armed and self.fleet is not None:
+            self.armed = False
+            self.fleet.disarm(range(self.n))
 
     # ------------------------------------------------------------------ the tick loop
     def _fly(self) -> int:
-        f, spec, s = self.f, self.spec, self.spec.safety
-        ctl = spec.control
-        n, dt, fm = self.n, f.dt, f.frame
-        link = self.link
-        cfs = [link.scf[u].cf for u in f.uris]
-        alt = spec.altitude_m
-        lo, hi = np.array(spec.arena.min), np.array(spec.arena.max)
-        yaw = np.array([d.yaw_deg for d in spec.drones])
-
-        from crazyflock.control.expert import expert_action
         from crazyflock.metrics import FlockMetrics
 
-        metrics = FlockMetrics(batch_shape=(), min_dist=s.collision_distance_m / fm.scale)
-        active = np.ones(n, dtype=bool)            # still part of the flight
-        landed = np.zeros(n, dtype=bool)
-        stopped = np.zeros(n, dtype=bool)          # motors stopped (after landing)
-        blind_stop_at = np.full(n, np.inf)         # dropped drones: stop motors by time
-        blind: list[int] = []
-        stopped_in_air: list[int] = []
-        lost_obst = np.zeros((0, 3))               # world [x, y, r] of dropped drones
-        low_batt_since = np.full(n, np.inf)
-        v_cmd = np.zeros((n, 2))
-        p_cmd = np.zeros((n, 2))
-        u = np.zeros((n, 2))
-        tick_ms: list[float] = []
-        missed = 0
-        dmin = np.inf
-        collided_pairs: set[tuple[int, int]] = set()
-        obstacle_hits: set[tuple[int, int]] = set()
-        min_clear = np.inf
-        reason = None
-        code = EXIT_OK
-        viz_every = max(1, int(round(ctl.rate_hz / ctl.viz_hz)))
-        z0 = None
-        hover_leader = None
-
-        phase = "takeoff"
-        for cf in cfs:
-            cf.high_level_commander.takeoff(alt, spec.takeoff_s)
+        f, spec, s = self.f, self.spec, self.spec.safety
+        m, clock = self.mission, self.clock
+        self.metrics = FlockMetrics(batch_shape=(), min_dist=s.collision_distance_m / f.frame.scale)
+        self.shaper = Shaper(self.n, f.dt, spec.control, s, f.frame, spec.arena.min, spec.arena.max,
+                             spec.altitude_m)
+        self._low_batt_since = np.full(self.n, np.inf)
+        self._yaw = np.array([d.yaw_deg for d in spec.drones])
+        self._viz_every = max(1, int(round(spec.control.rate_hz / spec.control.viz_hz)))
         self.summary["took_off"] = True
-        self.event(f"takeoff to {alt:g} m in {spec.takeoff_s:g} s")
-        t_phase = time.monotonic()
-        t_flock = None
-        t_land = None
-        settle_until = None
-        k = 0
-        next_t = time.monotonic()
+        self._apply(m.start(clock.now()), None)
+        self.rec.write_summary()
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(0.0005)   # cflib's threads and the viz worker yield the GIL fast
-
-        def begin_landing(why: str, level="warning"):
-            nonlocal phase, t_land, reason
-            if phase == "land":
-                return
-            reason = reason or why
-            phase = "land"
-            t_land = time.monotonic()
-            for i, cf in enumerate(cfs):
-                if not stopped[i]:
-                    cf.commander.send_notify_setpoint_stop()
-                    cf.high_level_commander.land(float(z0[i]) if z0 is not None else 0.0,
-                                                 spec.land_s)
-            self.event(f"landing all drones: {why}", level)
-
         try:
-            while True:
-                # ---- wait for this tick's deadline
-                now = time.monotonic()
-                if now < next_t:
-                    time.sleep(next_t - now)
-                t_start = time.monotonic()
-                if t_start - next_t > dt:          # woke a whole period late: resync
-                    missed += int((t_start - next_t) / dt)
-                    next_t = t_start
-                t = t_start - self.t0
-                snap = link.snapshot()
-                if z0 is None:
-                    z0 = np.where(np.isfinite(snap.pos[:, 2]), snap.pos[:, 2], 0.0)
-                sp_pos = np.full((n, 3), np.nan)
-                sp_vel = np.full((n, 3), np.nan)
-                leader_w = None
-
-                # ---- operator
-                if self._emergency:
-                    for _ in range(3):
-                        for cf in cfs:
-                            cf.supervisor.send_emergency_stop()
-                    self.event("EMERGENCY STOP sent to all drones (second interrupt)", "error")
-                    reason = reason or "emergency stop"
-                    code = EXIT_EMERGENCY
-                    break
-                if self._stop_requested and phase != "land":
-                    begin_landing(f"{self._stop_requested} received")
-                    code = EXIT_INTERRUPTED
-
-                # ---- safety, every tick
-                airborne = phase in ("takeoff", "flock", "hover", "settle")
-                for fd in sf.check_tick(snap, active & ~stopped, self.labels, lo, hi, s,
-                                        low_batt_since, time.monotonic(), airborne):
-                    if fd.action == sf.DROP:
-                        for i in fd.drones:
-                            if not active[i]:
-                                continue
-                            active[i] = False
-                            last = snap.pos[i] if np.isfinite(snap.pos[i]).all() else None
-                            if last is not None:
-                                lost_obst = np.vstack([lost_obst, [last[0], last[1],
-                                                                   s.min_separation_m]])
-                            # land it if it still listens; its own estimate cannot be trusted to
-                            # say when it is down, so its motors stop by time, land_s + 1 s later
-                            if landed[i] or stopped[i]:
-                                pass
-                            elif fd.position_lost and s.on_position_lost == "stop":
-                                for _ in range(3):
-                                    cfs[i].supervisor.send_emergency_stop()
-                                stopped[i] = True
-                                stopped_in_air.append(int(i))
-                                self.event(f"{self.labels[i]}: position lost: motors stopped "
-                                           "(safety.on_position_lost: stop)", "error")
-                            else:
-                                cfs[i].commander.send_notify_setpoint_stop()
-                                cfs[i].high_level_commander.land(float(z0[i]), spec.land_s)
-                                blind_stop_at[i] = time.monotonic() + spec.land_s + 1.0
-                        reason = reason or fd.reason
-                        self.event(f"{fd.reason}: dropped from the flock" + (
-                            ", its last position is an obstacle; the others settle, then land"
-                            if phase in ("flock", "hover") else ""), "error")
-                        if phase in ("flock", "hover"):
-                            phase, settle_until = "settle", time.monotonic() + SETTLE_S
-                            hover_leader = None
-                        elif phase == "takeoff":
-                            begin_landing(fd.reason, "error")
-                        code = code or EXIT_SAFETY
-                    elif phase != "land":
-                        begin_landing(fd.reason, "error")
-                        code = code or EXIT_SAFETY
-
-                # ---- phase logic
-                now = time.monotonic()
-                ok = active & np.isfinite(snap.pos).all(1)
-                if phase == "takeoff" and now - t_phase >= spec.takeoff_s + 0.3:
-                    dz = np.abs(snap.pos[ok, 2] - alt)
-                    if (dz < TAKEOFF_TOL_Z).all():
-                        phase, t_flock = "flock", now
-                        self.policy.reset()
-                        v_cmd[:] = 0.0
-                        p_cmd[:] = snap.pos[:, :2]
-                        self.event(f"at {alt:g} m: flocking behind the leader for "
-                                   f"{f.leader.duration():.1f} s")
-                    elif now - t_phase > spec.takeoff_s + 3.0:
-                        bad = [self.labels[i] for i in np.flatnonzero(ok) if
-                               abs(snap.pos[i, 2] - alt) >= TAKEOFF_TOL_Z]
-                        begin_landing(f"takeoff did not reach {alt:g} m: {', '.join(bad)}", "error")
-                        code = code or EXIT_SAFETY
-                if phase in ("flock", "hover", "settle"):
-                    tl = now - t_flock
-                    if phase == "flock":
-                        p_r, v_r = f.leader.state(tl)
-                        if tl >= f.leader.duration():
-                            phase, t_phase = "hover", now
-                            self.event(f"leader trajectory done: hovering {spec.hover_s:g} s")
-                    else:
-                        if hover_leader is None:   # the leader stops where it is
-                            hover_leader = f.leader.state(tl)[0]
-                        p_r, v_r = hover_leader, np.zeros(2)
-                    leader_w = p_r
-                    pp = fm.pos_to_policy(snap.pos[:, :2])
-                    vp = fm.vec_to_policy(snap.vel[:, :2])
-                    pp = np.where(np.isfinite(pp), pp, 0.0)
-                    vp = np.where(np.isfinite(vp), vp, 0.0)
-                    obst_w = np.vstack([f.obstacles, lost_obst]) if len(lost_obst) else f.obstacles
-                    obst_p = fm.obstacles_to_policy(obst_w)
-                    prp, vrp = fm.pos_to_policy(p_r), fm.vec_to_policy(v_r)
-                    u = self.policy.step(pp, vp, prp, vrp, obst_p, active=active)
-                    if not np.isfinite(u[active]).all():
-                        bad = [self.labels[i] for i in np.flatnonzero(active & ~np.isfinite(u).all(1))]
-                        u = np.zeros((n, 2))
-                        begin_landing(f"non-finite policy output for {', '.join(bad)}", "error")
-                        code = code or EXIT_SAFETY
-                    else:
-                        if phase == "flock":
-                            ue = expert_action(pp[active], vp[active], prp, vrp, obst_p, rc=spec.comm.range)
-                            metrics.update(pp[active], vp[active], prp, vrp, u=u[active], u_expert=ue,
-                                           obstacles=fm.obstacles_to_policy(f.obstacles))
-                        a_w = sf.clamp_norm(fm.vec_to_world(u), s.max_accel_mps2)
-                        v_cmd = v_cmd + a_w * dt
-                        vmeas = np.where(np.isfinite(snap.vel[:, :2]), snap.vel[:, :2], 0.0)
-                        v_cmd = vmeas + sf.clamp_norm(v_cmd - vmeas, 0.5)   # no wind-up vs reality
-                        v_cmd = sf.clamp_norm(v_cmd, s.max_speed_mps)
-                        v_cmd[~active] = 0.0
-                        vz = np.clip(ctl.altitude_gain * (alt - snap.pos[:, 2]), -0.3, 0.3)
-                        vz = np.where(np.isfinite(vz), vz, 0.0)
-                        if ctl.setpoint == "velocity":
-                            # feed the acceleration forward through the on-board velocity loop's lag
-                            v_send = sf.clamp_norm(v_cmd + ctl.velocity_lead_s * a_w, s.max_speed_mps)
-                            v_send[~active] = 0.0
-                            sp_vel[:, :2], sp_vel[:, 2] = v_send, vz
-                            for i in np.flatnonzero(active):
-                                cfs[i].commander.send_velocity_world_setpoint(
-                                    float(v_send[i, 0]), float(v_send[i, 1]), float(vz[i]), 0.0)
-                        else:
-                            p_cmd = p_cmd + v_cmd * dt
-                            lead = p_cmd - np.where(np.isfinite(snap.pos[:, :2]), snap.pos[:, :2], p_cmd)
-                            p_cmd = p_cmd - lead + sf.clamp_norm(lead, ctl.max_position_lead_m)
-                            p_cmd = np.clip(p_cmd, lo[:2] + 0.05, hi[:2] - 0.05)
-                            sp_pos[:, :2], sp_pos[:, 2] = p_cmd, alt
-                            sp_vel[:, :2] = v_cmd
-                            for i in np.flatnonzero(active):
-                                cfs[i].commander.send_position_setpoint(
-                                    float(p_cmd[i, 0]), float(p_cmd[i, 1]), alt, float(yaw[i]))
-                    if phase == "hover" and now - t_phase >= spec.hover_s:
-                        begin_landing("flight complete", "info")
-                    if phase == "settle" and now >= settle_until:
-                        lost = ', '.join(self.labels[i] for i in np.flatnonzero(~active))
-                        begin_landing(f"lost drone(s): {lost}", "error")
-                if phase == "land":
-                    on_ground = np.isfinite(snap.pos[:, 2]) & (snap.pos[:, 2] - z0 < LANDED_Z)
-                    newly = on_ground & ~landed & (now - t_land >= 0.2)
-                    for i in np.flatnonzero(newly):
-                        self.event(f"{self.labels[i]} landed")
-                    landed |= newly
-                    for i in np.flatnonzero(landed & ~stopped & (now - t_land >= spec.land_s)):
-                        cfs[i].high_level_commander.stop()      # motors off once down
-                        stopped[i] = True
-                    if (stopped | snap.lost).all():
-                        break
-                    if now - t_land > s.landing_timeout_s:
-                        late = np.flatnonzero(~stopped & ~snap.lost)
-                        for i in late:
-                            cfs[i].supervisor.send_emergency_stop()
-                            stopped[i] = True
-                        self.event("landing timeout: motors stopped on "
-                                   f"{', '.join(self.labels[i] for i in late)}", "error")
-                        code = code or EXIT_SAFETY
-                        break
-
-                for i in np.flatnonzero((blind_stop_at <= time.monotonic()) & ~stopped):
-                    cfs[i].high_level_commander.stop()
-                    stopped[i] = True
-                    blind.append(int(i))
-                    self.event(f"{self.labels[i]}: motors stopped {spec.land_s + 1.0:g} s after its "
-                               "land command (its position is not trusted)", "warning")
-
-                # ---- bookkeeping
-                if airborne:
-                    pok = np.isfinite(snap.pos).all(1) & active
-                    if pok.sum() >= 2:
-                        dd = sf.pair_distances(snap.pos[pok])
-                        dmin = min(dmin, float(dd.min()))
-                        idx = np.flatnonzero(pok)
-                        for a, b in zip(*np.nonzero(np.triu(dd < s.collision_distance_m, 1))):
-                            collided_pairs.add((int(idx[a]), int(idx[b])))
-                    if len(f.obstacles):
-                        do = (np.linalg.norm(snap.pos[:, None, :2] - f.obstacles[None, :, :2], axis=-1)
-                              - f.obstacles[None, :, 2])
-                        do = np.where(pok[:, None], do, np.inf)
-                        min_clear = min(min_clear, float(do.min()))
-                        for i, o in zip(*np.nonzero(do < 0)):
-                            obstacle_hits.add((int(i), int(o)))
-                heard = self.policy.last_heard.sum(1) if phase in ("flock", "hover", "settle") \
-                    else np.zeros(n, dtype=int)
-                self.log.tick(t, k, phase, self.labels, f.uris, active, snap, sp_pos, sp_vel, u,
-                              heard, link)
-                if (self.viz is not None) and k % viz_every == 0:
-                    links_m = self.policy.last_heard.copy() if phase in ("flock", "hover", "settle") \
-                        else None
-                    self._viz_put(("tick", t, k, snap.pos.copy(), snap.vel.copy(),
-                                   None if leader_w is None else (leader_w[0], leader_w[1], alt),
-                                   links_m, sp_vel.copy(), snap.lq.copy(), snap.vbat.copy(),
-                                   active.copy(), lost_obst.copy()))
-                t_end = time.monotonic()
-                tick_ms.append((t_end - t_start) * 1000.0)
-                next_t += dt
-                if t_end > next_t:
-                    missed += 1
+            next_t, k = clock.now(), 0
+            while not m.done:
+                next_t = self._wait_tick(next_t, f.dt)
+                self._tick(k, next_t + f.dt)
+                next_t += f.dt
                 k += 1
         except Exception as exc:  # noqa: BLE001 -- land on any bug in the tick
             (self.log_dir / "traceback.txt").write_text(traceback.format_exc())
             self.event(f"exception in the flight loop: {exc!r}: landing", "error")
-            reason = reason or f"exception: {exc!r}"
-            code = EXIT_SAFETY
-            self._emergency_land(cfs, z0, spec, stopped)
+            m.reason = m.reason or f"exception: {exc!r}"
+            m.code = EXIT_SAFETY
+            self.summary["exception"] = repr(exc)
+            self._emergency_land()
         finally:
             sys.setswitchinterval(old_switch)
-            for cf in cfs:
-                try:
-                    cf.supervisor.send_arming_request(False)
-                except Exception:  # noqa: BLE001
-                    pass
+            self._disarm()
+        return self._finish()
 
-        final = link.snapshot()
+    def _wait_tick(self, next_t: float, dt: float) -> float:
+        """Sleep (on the clock) until this tick's deadline; a whole period late: resync."""
+        self.clock.sleep_until(next_t)
+        now = self.clock.now()
+        if now - next_t > dt:
+            self.rec.missed += int((now - next_t) / dt)
+            next_t = now
+        return next_t
+
+    def _tick(self, k: int, deadline: float) -> None:
+        f, m, clock, s = self.f, self.mission, self.clock, self.spec.safety
+        t_start = time.perf_counter()
+        now = clock.now()
+        snap = self.link.snapshot()
+        airborne = m.airborne
+        findings = (sf.operator_findings(self.operator.stop_requested, self.operator.emergency)
+                    + sf.check_tick(snap, m.watched, self.labels, self.spec.arena.min,
+                                    self.spec.arena.max, s, self._low_batt_since, now, airborne))
+        phase = m.phase
+        c = m.step(snap, findings, now)
+        u, sp, targets = np.zeros((self.n, 2)), None, m.active
+        if c.fly:
+            u, sp = self._policy_setpoints(snap, c, now)
+        elif c.climb is not None:
+            sp = climb(m.xy0, m.z0, self.spec.altitude_m, c.climb, self.spec.takeoff_s)
+            targets = m.watched
+        self._apply(c, sp, targets)
+        if m.phase != phase:
+            self.rec.write_summary()
+        if c.done:
+            return
+        if airborne:
+            self.rec.proximity(snap.pos, m.active, f.obstacles, s.collision_distance_m)
+        heard = self.policy.last_heard.sum(1) if c.fly else np.zeros(self.n, dtype=int)
+        nan3 = np.full((self.n, 3), np.nan)
+        t = now - self.rec.t0
+        self.rec.log.tick(t, k, m.phase, self.labels, f.uris, m.active, snap,
+                          nan3 if sp is None else sp.pos, nan3 if sp is None else sp.vel, u, heard,
+                          self.link, leader=c.leader)
+        if self.rec.viz is not None and k % self._viz_every == 0:
+            p_r = c.leader[0] if c.leader is not None else None
+            self.rec.viz_call("tick", t, k, snap.pos.copy(), snap.vel.copy(),
+                              leader=None if p_r is None else (p_r[0], p_r[1], self.spec.altitude_m),
+                              links=self.policy.last_heard.copy() if c.fly else None,
+                              sp_vel=None if sp is None else sp.vel.copy(), lq=snap.lq.copy(),
+                              vbat=snap.vbat.copy(), active=m.active.copy(),
+                              lost_obstacles=m.lost_obstacles.copy())
+        self.rec.timing((time.perf_counter() - t_start) * 1000.0, int(clock.now() > deadline))
+
+    def _policy_setpoints(self, snap, c, now):
+        """One batched policy call and its setpoints; a non-finite output lands everyone."""
+        from crazyflock.control.expert import expert_action
+        from crazyflock.world.dynamics import clip_action
+        from crazyflock.world.scenario import Scenario
+
+        f, m, fm = self.f, self.mission, self.f.frame
+        active = m.active
+        if c.reset_policy:
+            self.policy.reset()
+            self.shaper.reset(snap.pos)
+        p_r, v_r = c.leader
+        pp = np.where(np.isfinite(snap.pos[:, :2]), fm.pos_to_policy(snap.pos[:, :2]), 0.0)
+        vp = np.where(np.isfinite(snap.vel[:, :2]), fm.vec_to_policy(snap.vel[:, :2]), 0.0)
+        obst_w = np.vstack([f.obstacles, m.lost_obstacles]) if len(m.lost_obstacles) else f.obstacles
+        obst_p = fm.obstacles_to_policy(obst_w)
+        prp, vrp = fm.pos_to_policy(p_r), fm.vec_to_policy(v_r)
+        u = self.policy.step(pp, vp, prp, vrp, obst_p, active=active)
+        if not np.isfinite(u[active]).all():
+            bad = [self.labels[i] for i in np.flatnonzero(active & ~np.isfinite(u).all(1))]
+            m.land_all(f"non-finite policy output for {', '.join(bad)}", "error", now, EXIT_SAFETY, c)
+            c.fly = False
+            return np.zeros((self.n, 2)), None
+        if m.phase == FLOCK:
+            # MAE on the applied (clipped) u, as `crazyflock sim` measures it
+            ue = expert_action(pp[active], vp[active], prp, vrp, obst_p, rc=self.spec.comm.range,
+                               umax=Scenario.umax)
+            self.metrics.update(pp[active], vp[active], prp, vrp, u=clip_action(u[active], Scenario.umax),
+                                u_expert=ue, obstacles=fm.obstacles_to_policy(f.obstacles))
+        return u, self.shaper.step(u, snap.pos, snap.vel, active)
+
+    def _apply(self, c, setpoints, targets=None) -> None:
+        m = self.mission
+        self.fleet.apply(c, setpoints, m.active if targets is None else targets, m.z0, m.plan, self._yaw)
+        for text, level in c.events:
+            self.event(text, level)
+
+    def _emergency_land(self) -> None:
+        """After an exception in the loop: land whatever still runs, kept alive for land_s; a
+        second interrupt meanwhile is an emergency stop. Fleet failures are logged and listed."""
+        m, clock, spec = self.mission, self.clock, self.spec
+        idx = [int(i) for i in np.flatnonzero(~m.stopped)]
+        failed = self.fleet.land(idx, m.z0, spec.land_s)
+        if failed:
+            self.fleet.emergency_stop(failed)
+        end = clock.now() + min(spec.land_s + 1.0, spec.safety.landing_timeout_s)
+        while clock.now() < end:
+            if self.operator.emergency:
+                m.emergency_stop(f"second {self.operator.stop_requested} during the emergency landing",
+                                 clock.now())
+                self.fleet.emergency_stop(range(self.n))
+                self.event("EMERGENCY STOP sent to all drones (second interrupt during the "
+                           "emergency landing)", "error")
+                return
+            clock.sleep(0.05)
+        self.fleet.stop(idx)
+        m.stopped[idx] = True
+
+    # ------------------------------------------------------------------ the summary
+    def _finish(self) -> int:
+        m = self.mission
+        self.clock.settle()
+        final = self.link.snapshot()
         zf = final.pos[:, 2]
-        on_ground = np.isfinite(zf) & (zf - (z0 if z0 is not None else 0.0) < LANDED_Z)
+        on_ground = np.isfinite(zf) & (zf - (m.z0 if m.z0 is not None else 0.0) < LANDED_Z)
+        code, reason = m.code, m.reason
         completed = (code == EXIT_OK and reason == "flight complete" and bool(on_ground.all())
-                     and t_flock is not None)
+                     and m.t_flock is not None)
         if reason == "flight complete" and not completed and code == EXIT_OK:
             code = EXIT_SAFETY
-        self.summary.update(self._summarize(
-            completed=completed, landed=int(on_ground.sum()), reason=reason, code=code,
-            collided_pairs=collided_pairs, obstacle_hits=obstacle_hits, dmin=dmin,
-            min_clear=min_clear, tick_ms=tick_ms, missed=missed, metrics=metrics, active=active,
-            blind=blind, stopped_in_air=stopped_in_air))
-        self.event(f"flight over: {reason}; {int(on_ground.sum())}/{n} on the ground")
+        self.summary.update(self._summarize(completed, int(on_ground.sum()), reason, code))
+        if self.clock.lockstep:     # ticks whose packets cflib had not handled within its timeout
+            self.summary["lockstep_late_handoffs"] = int(self.clock.late_handoffs)
+        self.event(f"flight over: {reason}; {int(on_ground.sum())}/{self.n} on the ground")
         return code
 
-    def _emergency_land(self, cfs, z0, spec, stopped):
-        """After an exception: still a controlled landing, kept alive for land_s."""
+    def _summarize(self, completed, landed, reason, code) -> dict:
+        link, rec, m = self.link, self.rec, self.mission
+        tm = np.array(rec.tick_ms) if rec.tick_ms else np.array([np.nan])
         try:
-            for i, cf in enumerate(cfs):
-                if not stopped[i]:
-                    cf.commander.send_notify_setpoint_stop()
-                    cf.high_level_commander.land(float(z0[i]) if z0 is not None else 0.0, spec.land_s)
-            end = time.monotonic() + min(spec.land_s + 1.0, spec.safety.landing_timeout_s)
-            while time.monotonic() < end and not self._emergency:
-                time.sleep(0.05)
-            for cf in cfs:
-                cf.high_level_commander.stop()
-        except Exception:  # noqa: BLE001
-            for cf in cfs:
-                try:
-                    cf.supervisor.send_emergency_stop()
-                except Exception:  # noqa: BLE001
-                    pass
-
-    def _summarize(self, *, completed, landed, reason, code, collided_pairs, obstacle_hits, dmin,
-                   min_clear, tick_ms, missed, metrics, active, blind, stopped_in_air) -> dict:
-        link = self.link
-        tm = np.array(tick_ms) if tick_ms else np.array([np.nan])
-        paper = {}
-        try:
-            vals = metrics.episode_values()
+            vals = self.metrics.episode_values()
             paper = {k: (bool(v) if k == "completed" else float(v)) for k, v in vals.items()}
             paper = {"completion": paper.pop("completed"), **paper}
             paper["frame"] = "policy (collision distance and dmin scaled by 1/frame.scale)"
         except Exception as exc:  # noqa: BLE001
             paper = {"error": repr(exc)}
         s = self.spec.safety
+        lab = self.labels
         return {
             "completed": bool(completed),
             "landed": landed,
             "reason": reason,
-            "collisions": len(collided_pairs) + len(obstacle_hits),
-            "collision_pairs": [[self.labels[a], self.labels[b]] for a, b in sorted(collided_pairs)],
-            "obstacle_hits": [[self.labels[a], int(o)] for a, o in sorted(obstacle_hits)],
-            "dmin": dmin if math.isfinite(dmin) else None,
-            "min_obstacle_clearance": min_clear if math.isfinite(min_clear) else None,
+            "collisions": len(rec.collided_pairs) + len(rec.obstacle_hits),
+            "collision_pairs": [[lab[a], lab[b]] for a, b in sorted(rec.collided_pairs)],
+            "obstacle_hits": [[lab[a], int(o)] for a, o in sorted(rec.obstacle_hits)],
+            "dmin": rec.dmin if math.isfinite(rec.dmin) else None,
+            "min_obstacle_clearance": rec.min_clear if math.isfinite(rec.min_clear) else None,
             "min_separation_limit": s.min_separation_m,
             "tick_p50_ms": float(np.nanpercentile(tm, 50)),
             "tick_p99_ms": float(np.nanpercentile(tm, 99)),
             "tick_max_ms": float(np.nanmax(tm)),
-            "ticks": len(tick_ms),
+            "ticks": len(rec.tick_ms),
             "control_rate_hz": self.spec.control.rate_hz,
-            "missed_deadlines": int(missed),
+            "missed_deadlines": int(rec.missed),
+            "viz_frames_dropped": int(rec.viz_dropped),
             "packets_sent": int(link.packets_sent.sum()),
             "packets_received": int(link.packets_received.sum()),
             "packets_lost": int(link.state_missed.sum()),
             "packets_lost_note": "state log packets missing (gaps in the firmware's log timestamps)",
-            "dropped_drones": [self.labels[i] for i in np.flatnonzero(~active)],
-            "stopped_by_time": [self.labels[i] for i in blind],
-            "motors_stopped_in_air": [self.labels[i] for i in stopped_in_air],
+            "dropped_drones": [lab[i] for i in np.flatnonzero(~m.active)],
+            "stopped_by_time": [lab[i] for i in m.blind],
+            "motors_stopped_in_air": [lab[i] for i in m.stopped_in_air],
             "exit_code": code,
             "metrics": paper,
         }
-
-    # ------------------------------------------------------------------ rerun worker
-    def _start_viz_worker(self):
-        if self.viz is None:
-            return
-        self.viz.static_scene(self.spec.arena.min, self.spec.arena.max, self.f.obstacles,
-                              self.spec.altitude_m + 0.2)
-        self._viz_q = queue.Queue(maxsize=8)
-        self._viz_thread = threading.Thread(target=self._viz_loop, daemon=True, name="viz")
-        self._viz_thread.start()
-
-    def _viz_put(self, item):
-        try:
-            self._viz_q.put_nowait(item)
-        except queue.Full:
-            if item[0] == "event":   # events are never dropped
-                self._viz_q.put(item)
-
-    def _viz_loop(self):
-        while True:
-            item = self._viz_q.get()
-            if item is None:
-                return
-            try:
-                if item[0] == "event":
-                    self.viz.event(*item[1:])
-                else:
-                    (_, t, k, pos, vel, leader, links, sp_vel, lq, vbat, active, lost) = item
-                    self.viz.tick(t, k, pos, vel, leader=leader, links=links, sp_vel=sp_vel, lq=lq,
-                                  vbat=vbat, active=active, lost_obstacles=lost)
-            except Exception as exc:  # noqa: BLE001 -- drawing never stops a flight
-                self.log.event(time.monotonic() - self.t0, "warning", f"rerun: {exc!r}")
-
-    def _stop_viz_worker(self):
-        if self._viz_q is None:
-            return
-        self._viz_q.put(None)
-        self._viz_thread.join(timeout=10)
-        self._viz_q = None
-        self.viz.close()
-
-
-class _DropLines:
-    """A stdout wrapper that drops cflib's reset_estimator progress prints."""
-
-    def __init__(self, inner, marker: str):
-        self.inner, self.marker, self._dropped = inner, marker, False
-
-    def write(self, text: str) -> int:
-        drop = self.marker in text or (self._dropped and text in ("\n", "\r"))
-        self._dropped = self.marker in text
-        return len(text) if drop else self.inner.write(text)
-
-    def flush(self) -> None:
-        self.inner.flush()
 
 
 def _msg(exc: BaseException) -> str:

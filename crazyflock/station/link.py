@@ -53,11 +53,15 @@ class Snapshot:
 class SwarmLink:
     """Opens every drone's link in parallel and keeps their latest log-block states."""
 
-    def __init__(self, uris: list[str], rate_hz: float, events, stop=lambda: False):
+    def __init__(self, uris: list[str], rate_hz: float, events, stop=lambda: False, clock=None):
         from cflib.crazyflie.swarm import CachedCfFactory
+
+        from crazyflock.station.clock import RealClock
 
         self.uris = list(uris)
         self.stop = stop                       # callable: True when the operator interrupts
+        self.clock = clock if clock is not None else RealClock()
+        self._now = self.clock.now             # state ages and receive times: the flight's clock
         self.n = len(uris)
         self.idx = {u: i for i, u in enumerate(uris)}
         self.rate_hz = rate_hz
@@ -120,10 +124,17 @@ class SwarmLink:
 
     # ------------------------------------------------------------------ connect
     def open(self, timeout: float = 30.0) -> dict[str, BaseException]:
+        """Connect every drone. The packet counters then restart: they count the flight's
+        traffic, not the TOC download (whose size depends on the TOC cache). On a lockstep clock
+        cflib's latency ping, paced by wall time, is left out of them."""
+        skip = 0x0F if self.clock.lockstep else -1        # CRTP port 15: link control (ping)
+
         def one(scf, i):
             cf = scf.cf
-            cf.packet_sent.add_callback(lambda pk, i=i: self._count(self.packets_sent, i))
-            cf.packet_received.add_callback(lambda pk, i=i: self._count(self.packets_received, i))
+            cf.packet_sent.add_callback(
+                lambda pk, i=i: pk.port != skip and self._count(self.packets_sent, i))
+            cf.packet_received.add_callback(
+                lambda pk, i=i: pk.port != skip and self._count(self.packets_received, i))
             cf.connection_lost.add_callback(lambda uri, msg, i=i: self._on_lost(i, msg))
             cf.link_statistics.link_quality_updated.add_callback(
                 lambda q, i=i: self._set(self._lq, i, q))
@@ -133,6 +144,8 @@ class SwarmLink:
                 time.sleep(0.01)
 
         errors = self.parallel(one, timeout=timeout)
+        self.packets_sent[:] = 0
+        self.packets_received[:] = 0
         for uri, exc in errors.items():
             if isinstance(exc, TimeoutError):
                 errors[uri] = TimeoutError(
@@ -198,7 +211,7 @@ class SwarmLink:
         return self.parallel(one, timeout=10.0)
 
     def _on_state(self, i, ts, d, period):
-        now = time.monotonic()
+        now = self._now()
         with self._lock:
             self._pos[i] = (d["stateEstimate.x"], d["stateEstimate.y"], d["stateEstimate.z"])
             self._vel[i] = (d["stateEstimate.vx"], d["stateEstimate.vy"], d["stateEstimate.vz"])
@@ -219,7 +232,7 @@ class SwarmLink:
                 self._bs[i] = bin(int(d["lighthouse.bsActive"])).count("1")
 
     def snapshot(self) -> Snapshot:
-        now = time.monotonic()
+        now = self._now()
         with self._lock:
             return Snapshot(self._pos.copy(), self._vel.copy(), now - self._t_rx, self._vbat.copy(),
                             self._var.copy(), self._bs.copy(), self._lq.copy(), self._lost.copy())
@@ -238,15 +251,20 @@ class SwarmLink:
         with self._lock:
             return int(self._sup[i])
 
-    def wait_states(self, timeout: float) -> bool:
-        """Wait until every drone has sent a state and a status packet."""
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            s = self.snapshot()
-            if np.isfinite(s.age).all() and np.isfinite(s.vbat).all():
-                return True
-            time.sleep(0.02)
-        return False
+    def supervisor_states(self, idx, fresh: bool = False) -> list[int]:
+        """Supervisor bitfields of drones idx (asked in parallel; -1: no answer). fresh on a
+        lockstep clock: the logged supervisor.info, as cflib's 0.1 s bitfield cache counts wall
+        time, which a lockstep flight does not have."""
+        idx = [int(i) for i in idx]
+        if fresh and self.clock.lockstep:
+            with self._lock:
+                logged = [int(self._sup[i]) for i in idx]
+            if min(logged, default=0) >= 0:
+                return logged
+        out: dict[int, int] = {}
+        self.parallel(lambda scf, i: out.__setitem__(i, self.supervisor_bits(i, tries=1)),
+                      uris=[self.uris[i] for i in idx], timeout=2.0)
+        return [out.get(i, -1) for i in idx]
 
 
 def radio_budget(uris: list[str], rate_hz: float) -> list[dict]:

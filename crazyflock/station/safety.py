@@ -14,6 +14,9 @@
 |                                 | (safety.on_position_lost: stop | land)                          |
 | exception in the tick           | land all                                                        |
 | SIGINT / SIGTERM                | land all within landing_timeout_s; a second one: emergency stop |
+
+The operator's interrupts arrive as findings too (`operator_findings`), so the mission sees one
+list of what is wrong; `crazyflock.station.mission` decides what each finding does.
 """
 
 from __future__ import annotations
@@ -22,8 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from crazyflock.station.shaping import clamp_norm  # noqa: F401 -- its home is shaping
+
 LAND_ALL = "land"          # land every drone now
 DROP = "drop"              # drone i is lost/untrusted: obstacle for the others, then land all
+INTERRUPT = "interrupt"    # the operator asked to stop (first SIGINT / SIGTERM): land all
+ESTOP = "estop"            # the operator insists (second one): emergency stop
 
 
 @dataclass
@@ -32,6 +39,15 @@ class Finding:
     reason: str
     drones: list[int] = field(default_factory=list)
     position_lost: bool = False   # DROP because its position estimate is not trusted
+
+
+def operator_findings(stop_requested: str | None, emergency: bool) -> list[Finding]:
+    """The operator's requests as findings: a second interrupt is an emergency stop."""
+    if emergency:
+        return [Finding(ESTOP, f"second {stop_requested or 'interrupt'}")]
+    if stop_requested:
+        return [Finding(INTERRUPT, stop_requested)]
+    return []
 
 
 def pair_distances(p: np.ndarray) -> np.ndarray:
@@ -83,9 +99,3 @@ def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max
         out.append(Finding(LAND_ALL, f"{labels[i]}: battery {snap.vbat[i]:.2f} V below "
                            f"{safety.min_battery_v:g} V", [int(i)]))
     return out
-
-
-def clamp_norm(x: np.ndarray, limit: float) -> np.ndarray:
-    """Scale rows of x (…, D) down to norm <= limit."""
-    n = np.linalg.norm(x, axis=-1, keepdims=True)
-    return x * np.minimum(1.0, limit / np.maximum(n, 1e-12))

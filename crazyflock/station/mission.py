@@ -1,0 +1,283 @@
+"""The mission: a pure state machine takeoff -> flock -> hover -> land -> done (settle after a loss).
+
+`Mission.step(snapshot, findings, now)` decides; it never talks to a radio and never reads a
+clock, so every decision (phase changes, dropping a drone, settle, the landing timeout, the
+operator's interrupt and emergency stop) is unit-tested on hand-made snapshots. It returns the
+`Commands` of this tick; the fleet sends them, in the order stream -> land -> stop -> estop.
+
+The takeoff streams position setpoints (a smooth climb above each drone's start, `shaping.climb`)
+instead of a high-level takeoff: a drone whose link dies is then stopped by its firmware's
+setpoint watchdog in every phase (a high-level takeoff goes on hovering without a link). Only the
+landing is high level: it ends on the ground without the station.
+
+| finding                  | in takeoff / flock / hover / settle        | in land                          |
+| ------------------------ | ------------------------------------------ | -------------------------------- |
+| operator interrupt       | land all (exit 130)                        | keep landing                     |
+| operator emergency       | emergency stop all (exit 4), done          | the same                         |
+| LAND_ALL (safety)        | land all (exit 1)                          | keep landing                     |
+| DROP drone i (safety)    | land i (or stop its motors when its        | the same                         |
+|                          | position is lost and on_position_lost is   |                                  |
+|                          | stop); flock/hover: settle SETTLE_S around |                                  |
+|                          | it, then land all; takeoff: land all       |                                  |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from crazyflock.station.safety import DROP, ESTOP, INTERRUPT
+
+EXIT_OK, EXIT_SAFETY, EXIT_SETUP, EXIT_INTERRUPTED, EXIT_EMERGENCY = 0, 1, 3, 130, 4
+LANDED_Z = 0.08          # m above the start height: counts as on the ground
+SETTLE_S = 1.0           # after a drone is lost, the others keep flocking (around it) this long
+TAKEOFF_TOL_Z = 0.15     # m: every drone within this of the altitude before flocking starts
+TAKEOFF_GRACE_S = 0.3    # after takeoff_s, before the altitude is checked
+TAKEOFF_GIVE_UP_S = 3.0  # after takeoff_s: still not at altitude -> land
+LAND_SETTLE_S = 0.2      # a drone counts as landed no sooner than this after the land command
+BLIND_EXTRA_S = 1.0      # a dropped drone's motors stop land_s + this after its land command
+
+TAKEOFF, FLOCK, HOVER, SETTLE, LAND, DONE = "takeoff", "flock", "hover", "settle", "land", "done"
+POLICY_PHASES = (FLOCK, HOVER, SETTLE)       # the policy runs and setpoints stream
+AIRBORNE_PHASES = (TAKEOFF, FLOCK, HOVER, SETTLE)
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What the mission needs from the flight file."""
+    altitude: float
+    takeoff_s: float
+    hover_s: float
+    land_s: float
+    leader: object                   # LeaderPath: state(t) -> (p, v) world, duration()
+    landing_timeout_s: float
+    on_position_lost: str = "stop"
+    obstacle_radius: float = 0.15    # a dropped drone becomes an obstacle of this radius (m)
+
+    @classmethod
+    def from_flight(cls, flight) -> "Plan":
+        spec = flight.spec
+        s = spec.safety
+        return cls(spec.altitude_m, spec.takeoff_s, spec.hover_s, spec.land_s, flight.leader,
+                   s.landing_timeout_s, s.on_position_lost, s.min_separation_m)
+
+
+@dataclass
+class Commands:
+    """What the fleet should send this tick (drone indices) and what happened (events)."""
+    climb: float | None = None                         # takeoff: s since it began; stream the climb
+    land: list[int] = field(default_factory=list)      # notify-setpoint-stop + high-level land
+    stop: list[int] = field(default_factory=list)      # high-level stop: motors off
+    estop: list[int] = field(default_factory=list)     # supervisor emergency stop
+    fly: bool = False                                  # run the policy, stream to `active` drones
+    reset_policy: bool = False                         # flocking starts this tick
+    leader: tuple | None = None                        # (p, v) world, when fly
+    events: list[tuple[str, str]] = field(default_factory=list)   # (text, level)
+    done: bool = False
+
+
+class Mission:
+    def __init__(self, n: int, labels: list[str], plan: Plan):
+        self.n, self.labels, self.plan = n, list(labels), plan
+        self.phase = TAKEOFF
+        self.code = EXIT_OK
+        self.reason: str | None = None
+        self.active = np.ones(n, dtype=bool)          # still part of the flock
+        self.landed = np.zeros(n, dtype=bool)
+        self.stopped = np.zeros(n, dtype=bool)        # motors stopped
+        self.blind_stop_at = np.full(n, np.inf)       # dropped drones: motors off by time
+        self.blind: list[int] = []
+        self.stopped_in_air: list[int] = []
+        self.lost_obstacles = np.zeros((0, 3))        # world [x, y, r] of dropped drones
+        self.z0: np.ndarray | None = None             # start heights and positions (first step)
+        self.xy0: np.ndarray | None = None
+        self.t_phase = self.t_flock = self.t_land = self.settle_until = None
+        self._hover_leader = None
+        self._interrupt_noted = False
+
+    # ------------------------------------------------------------------ views
+    @property
+    def airborne(self) -> bool:
+        return self.phase in AIRBORNE_PHASES
+
+    @property
+    def watched(self) -> np.ndarray:
+        """Drones safety checks: in the flight and motors still on."""
+        return self.active & ~self.stopped
+
+    @property
+    def done(self) -> bool:
+        return self.phase == DONE
+
+    # ------------------------------------------------------------------ transitions
+    def start(self, now: float) -> Commands:
+        """Take off: every drone climbs to the altitude in takeoff_s (streamed from the next step)."""
+        c = Commands()
+        self.phase, self.t_phase = TAKEOFF, now
+        c.events.append((f"takeoff to {self.plan.altitude:g} m in {self.plan.takeoff_s:g} s", "info"))
+        return c
+
+    def land_all(self, why: str, level: str, now: float, code: int | None = None,
+                 c: Commands | None = None) -> Commands:
+        """Land every drone whose motors still run (no-op once landing)."""
+        c = c if c is not None else Commands()
+        if self.phase in (LAND, DONE):
+            return c
+        if code is not None and not self.code:
+            self.code = code
+        self.reason = self.reason or why
+        self.phase, self.t_land = LAND, now
+        c.climb = None
+        c.land.extend(int(i) for i in np.flatnonzero(~self.stopped))
+        c.events.append((f"landing all drones: {why}", level))
+        return c
+
+    def emergency_stop(self, why: str, now: float, c: Commands | None = None) -> Commands:
+        """Motors off on every drone, at once; the mission is over."""
+        c = c if c is not None else Commands()
+        c.estop = list(range(self.n))
+        self.stopped[:] = True
+        c.events.append((f"EMERGENCY STOP sent to all drones ({why})", "error"))
+        self.reason = self.reason or "emergency stop"
+        self.code = EXIT_EMERGENCY
+        self.phase = DONE
+        c.done = True
+        return c
+
+    def step(self, snap, findings, now: float) -> Commands:
+        c = Commands()
+        if self.phase == DONE:
+            c.done = True
+            return c
+        if self.z0 is None:
+            self.z0 = np.where(np.isfinite(snap.pos[:, 2]), snap.pos[:, 2], 0.0)
+            self.xy0 = np.where(np.isfinite(snap.pos[:, :2]), snap.pos[:, :2], 0.0)
+        for fd in findings:
+            if fd.action == ESTOP:
+                return self.emergency_stop(fd.reason, now, c)
+        for fd in findings:
+            if fd.action == INTERRUPT:
+                if self.phase != LAND:
+                    self.land_all(f"{fd.reason} received", "warning", now, c=c)
+                    self.code = EXIT_INTERRUPTED
+                elif not self._interrupt_noted:
+                    c.events.append((f"{fd.reason} received while landing: the landing goes on", "warning"))
+                self._interrupt_noted = True
+            elif fd.action == DROP:
+                self._drop(fd, snap, now, c)
+            else:
+                self.land_all(fd.reason, "error", now, EXIT_SAFETY, c)
+        self._takeoff(snap, now, c)
+        self._flock(now, c)
+        if self._land(snap, now, c):
+            return c
+        self._blind_stops(now, c)
+        return c
+
+    # ------------------------------------------------------------------ per phase
+    def _drop(self, fd, snap, now, c: Commands) -> None:
+        for i in fd.drones:
+            if not self.active[i]:
+                continue
+            self.active[i] = False
+            if np.isfinite(snap.pos[i]).all():
+                self.lost_obstacles = np.vstack([self.lost_obstacles,
+                                                 [snap.pos[i, 0], snap.pos[i, 1], self.plan.obstacle_radius]])
+            # land it if it still listens; its own estimate cannot be trusted to say when it is
+            # down, so its motors stop by time, land_s + BLIND_EXTRA_S later
+            if self.landed[i] or self.stopped[i]:
+                continue
+            if fd.position_lost and self.plan.on_position_lost == "stop":
+                c.estop.append(int(i))
+                self.stopped[i] = True
+                self.stopped_in_air.append(int(i))
+                c.events.append((f"{self.labels[i]}: position lost: motors stopped "
+                                 "(safety.on_position_lost: stop)", "error"))
+            else:
+                c.land.append(int(i))
+                self.blind_stop_at[i] = now + self.plan.land_s + BLIND_EXTRA_S
+        self.reason = self.reason or fd.reason
+        settling = self.phase in (FLOCK, HOVER)
+        c.events.append((f"{fd.reason}: dropped from the flock" + (
+            ", its last position is an obstacle; the others settle, then land" if settling else ""),
+            "error"))
+        if settling:
+            self.phase, self.settle_until = SETTLE, now + SETTLE_S
+            self._hover_leader = None
+        elif self.phase == TAKEOFF:
+            self.land_all(fd.reason, "error", now, c=c)
+        self.code = self.code or EXIT_SAFETY
+
+    def _takeoff(self, snap, now, c: Commands) -> None:
+        p = self.plan
+        if self.phase != TAKEOFF:
+            return
+        c.climb = now - self.t_phase
+        if now - self.t_phase < p.takeoff_s + TAKEOFF_GRACE_S:
+            return
+        ok = self.active & np.isfinite(snap.pos).all(1)
+        if (np.abs(snap.pos[ok, 2] - p.altitude) < TAKEOFF_TOL_Z).all():
+            self.phase, self.t_flock = FLOCK, now
+            c.reset_policy, c.climb = True, None
+            c.events.append((f"at {p.altitude:g} m: flocking behind the leader for "
+                             f"{p.leader.duration():.1f} s", "info"))
+        elif now - self.t_phase > p.takeoff_s + TAKEOFF_GIVE_UP_S:
+            bad = [self.labels[i] for i in np.flatnonzero(ok)
+                   if abs(snap.pos[i, 2] - p.altitude) >= TAKEOFF_TOL_Z]
+            self.land_all(f"takeoff did not reach {p.altitude:g} m: {', '.join(bad)}", "error", now,
+                          EXIT_SAFETY, c)
+
+    def _flock(self, now, c: Commands) -> None:
+        if self.phase not in POLICY_PHASES:
+            return
+        p = self.plan
+        tl = now - self.t_flock
+        if self.phase == FLOCK:
+            p_r, v_r = p.leader.state(tl)
+            if tl >= p.leader.duration():
+                self.phase, self.t_phase = HOVER, now
+                c.events.append((f"leader trajectory done: hovering {p.hover_s:g} s", "info"))
+        else:
+            if self._hover_leader is None:      # the leader stops where it is
+                self._hover_leader = p.leader.state(tl)[0]
+            p_r, v_r = self._hover_leader, np.zeros(2)
+        c.fly, c.leader = True, (np.asarray(p_r, float), np.asarray(v_r, float))
+        if self.phase == HOVER and now - self.t_phase >= p.hover_s:
+            self.land_all("flight complete", "info", now, c=c)
+        elif self.phase == SETTLE and now >= self.settle_until:
+            lost = ", ".join(self.labels[i] for i in np.flatnonzero(~self.active))
+            self.land_all(f"lost drone(s): {lost}", "error", now, c=c)
+
+    def _land(self, snap, now, c: Commands) -> bool:
+        """Landing progress: landed -> motors off after land_s; all off (or lost) -> done."""
+        if self.phase != LAND:
+            return False
+        p = self.plan
+        z = snap.pos[:, 2]
+        on_ground = np.isfinite(z) & (z - self.z0 < LANDED_Z)
+        newly = on_ground & ~self.landed & (now - self.t_land >= LAND_SETTLE_S)
+        c.events.extend((f"{self.labels[i]} landed", "info") for i in np.flatnonzero(newly))
+        self.landed |= newly
+        down = np.flatnonzero(self.landed & ~self.stopped & (now - self.t_land >= p.land_s))
+        c.stop.extend(int(i) for i in down)
+        self.stopped[down] = True
+        if (self.stopped | snap.lost).all():
+            self.phase, c.done = DONE, True
+        elif now - self.t_land > p.landing_timeout_s:
+            late = np.flatnonzero(~self.stopped & ~snap.lost)
+            c.estop.extend(int(i) for i in late)
+            self.stopped[late] = True
+            c.events.append(("landing timeout: motors stopped on "
+                             f"{', '.join(self.labels[i] for i in late)}", "error"))
+            self.code = self.code or EXIT_SAFETY
+            self.phase, c.done = DONE, True
+        return c.done
+
+    def _blind_stops(self, now, c: Commands) -> None:
+        for i in np.flatnonzero((self.blind_stop_at <= now) & ~self.stopped):
+            c.stop.append(int(i))
+            self.stopped[i] = True
+            self.blind.append(int(i))
+            c.events.append((f"{self.labels[i]}: motors stopped {self.plan.land_s + BLIND_EXTRA_S:g} s "
+                             "after its land command (its position is not trusted)", "warning"))

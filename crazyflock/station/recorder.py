@@ -1,0 +1,139 @@
+"""The recorder: events, ticks.csv, the flight's bookkeeping, summary.json, and the viz hand-off.
+
+summary.json is written as the flight goes (at every phase change and at the end), so a crash
+or a kill leaves what happened so far. Drawing never costs a deadline: the tick loop hands rerun
+work to one worker thread through `viz_call`, which never blocks -- frames are dropped when the
+worker is behind, events are always queued. The hand-off is generic (`viz_call(method, ...)`
+calls that method of the viz object in the worker), so a viz can be given phases or anything else.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from crazyflock.station import safety as sf
+from crazyflock.station.flightlog import FlightLog
+
+VIZ_BACKLOG = 8          # frames queued for the rerun worker before new ones are dropped
+
+
+class Recorder:
+    def __init__(self, log_dir: Path, clock, out=None, viz=None):
+        self.log_dir = Path(log_dir)
+        self.clock = clock
+        self.t0 = clock.now()
+        self.wall0 = time.monotonic()
+        self.out = out or (lambda s: print(s, flush=True))
+        self.log = FlightLog(self.log_dir)
+        self.events: list[dict] = []
+        self.summary: dict = {}
+        self._lock = threading.Lock()
+        self.viz = viz
+        self._viz_q: queue.Queue | None = None
+        self._viz_thread: threading.Thread | None = None
+        self.viz_dropped = 0
+        # bookkeeping of the flight
+        self.tick_ms: list[float] = []
+        self.missed = 0
+        self.dmin = math.inf
+        self.min_clear = math.inf
+        self.collided_pairs: set[tuple[int, int]] = set()
+        self.obstacle_hits: set[tuple[int, int]] = set()
+
+    def t(self) -> float:
+        """Seconds since the flight started, on the flight's clock."""
+        return self.clock.now() - self.t0
+
+    # ------------------------------------------------------------------ events
+    def event(self, text: str, level: str = "info") -> None:
+        """Thread-safe (cflib's threads report lost links here)."""
+        t = self.t()
+        with self._lock:
+            self.events.append({"t": round(t, 3), "level": level, "text": text})
+            self.log.event(t, level, text)
+        self.viz_call("event", t, text, level, frame=False)
+        prefix = {"warning": "warning: ", "error": "ERROR: "}.get(level, "")
+        self.out(f"[{t:7.2f}s] {prefix}{text}")
+
+    def write_summary(self) -> None:
+        with self._lock:
+            self.summary["events"] = list(self.events)
+            self.summary["duration_s"] = round(self.t(), 3)
+            self.summary["wall_s"] = round(time.monotonic() - self.wall0, 3)
+            self.log.write_summary(self.summary)
+
+    # ------------------------------------------------------------------ per tick
+    def proximity(self, pos: np.ndarray, active: np.ndarray, obstacles: np.ndarray,
+                  collision_distance: float) -> None:
+        """dmin, pairs closer than the collision distance, obstacle entries (airborne ticks)."""
+        pok = np.isfinite(pos).all(1) & active
+        if pok.sum() >= 2:
+            dd = sf.pair_distances(pos[pok])
+            self.dmin = min(self.dmin, float(dd.min()))
+            idx = np.flatnonzero(pok)
+            for a, b in zip(*np.nonzero(np.triu(dd < collision_distance, 1))):
+                self.collided_pairs.add((int(idx[a]), int(idx[b])))
+        if len(obstacles):
+            do = (np.linalg.norm(pos[:, None, :2] - obstacles[None, :, :2], axis=-1)
+                  - obstacles[None, :, 2])
+            do = np.where(pok[:, None], do, np.inf)
+            self.min_clear = min(self.min_clear, float(do.min()))
+            for i, o in zip(*np.nonzero(do < 0)):
+                self.obstacle_hits.add((int(i), int(o)))
+
+    def timing(self, cost_ms: float, missed: int) -> None:
+        self.tick_ms.append(cost_ms)
+        self.missed += missed
+
+    # ------------------------------------------------------------------ viz hand-off
+    def start_viz(self, arena_min, arena_max, obstacles, z_top: float) -> None:
+        if self.viz is None:
+            return
+        self.viz.static_scene(arena_min, arena_max, obstacles, z_top)
+        self._viz_q = queue.Queue()
+        self._viz_thread = threading.Thread(target=self._viz_loop, daemon=True, name="viz")
+        self._viz_thread.start()
+
+    def viz_call(self, method: str, *args, frame: bool = True, **kwargs) -> bool:
+        """Queue viz.<method>(*args, **kwargs) for the worker; a frame is dropped (False) when
+        VIZ_BACKLOG items are already waiting. Never blocks."""
+        q = self._viz_q
+        if q is None:
+            return False
+        if frame and q.qsize() >= VIZ_BACKLOG:
+            self.viz_dropped += 1
+            return False
+        q.put_nowait((method, args, kwargs))
+        return True
+
+    def _viz_loop(self) -> None:
+        warned = set()
+        while True:
+            item = self._viz_q.get()
+            if item is None:
+                return
+            method, args, kwargs = item
+            try:
+                getattr(self.viz, method)(*args, **kwargs)
+            except Exception as exc:  # noqa: BLE001 -- drawing never stops a flight
+                if method not in warned:
+                    warned.add(method)
+                    self.log.event(self.t(), "warning", f"rerun {method}: {exc!r}")
+
+    def stop_viz(self) -> None:
+        if self._viz_q is None:
+            return
+        self._viz_q.put(None)
+        self._viz_thread.join(timeout=10)
+        self._viz_q = None
+        self.viz.close()
+
+    def close(self) -> None:
+        self.log.close()
+        self.stop_viz()

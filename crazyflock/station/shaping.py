@@ -1,0 +1,96 @@
+"""Setpoint shaping: the policy's acceleration u -> the setpoints the drones' firmware follows
+(and the takeoff climb).
+
+The policy commands an acceleration in its own frame; a Crazyflie follows velocity (or position)
+setpoints. Per tick, vectorized over drones: u -> world acceleration (clamped to
+safety.max_accel_mps2) -> integrated into a velocity command that may lead the measured velocity
+by at most MAX_VEL_LEAD (anti-windup: a drone that cannot follow does not accumulate a runaway
+command) -> clamped to safety.max_speed_mps. Velocity mode sends v + velocity_lead_s * a (the
+acceleration fed forward through the on-board velocity loop's lag) and vz = k (z* - z); position
+mode integrates once more, keeps the position command within max_position_lead_m of the
+measurement and inside the arena. Pure numpy: no I/O, no clock.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+MAX_VEL_LEAD = 0.5      # m/s: the velocity command's largest lead over the measured velocity
+MAX_VZ = 0.3            # m/s: altitude hold speed limit
+ARENA_MARGIN = 0.05     # m: position commands stay this far inside the geofence
+
+
+def clamp_norm(x: np.ndarray, limit: float) -> np.ndarray:
+    """Scale rows of x (..., D) down to norm <= limit."""
+    n = np.linalg.norm(x, axis=-1, keepdims=True)
+    return x * np.minimum(1.0, limit / np.maximum(n, 1e-12))
+
+
+def _finite_or(x: np.ndarray, fallback) -> np.ndarray:
+    return np.where(np.isfinite(x), x, fallback)
+
+
+@dataclass
+class Setpoints:
+    """One tick's setpoints (world frame; nan: not part of this mode's command)."""
+    mode: str             # "velocity" | "position"
+    vel: np.ndarray       # (N, 3) velocity mode: sent; position mode: the velocity command
+    pos: np.ndarray       # (N, 3) position mode: sent; velocity mode: nan
+
+
+def climb(xy0: np.ndarray, z0: np.ndarray, altitude: float, elapsed: float, duration: float) -> Setpoints:
+    """Takeoff: position setpoints straight above each start, rising from z0 to the altitude in
+    `duration` s on a smoothstep (zero vertical speed at both ends), then holding it."""
+    x = min(max(elapsed / duration, 0.0), 1.0)
+    z = z0 + (altitude - z0) * (3.0 * x * x - 2.0 * x ** 3)
+    n = len(z0)
+    pos = np.column_stack([xy0, z])
+    vel = np.full((n, 3), np.nan)
+    vel[:, :2] = 0.0
+    vel[:, 2] = (altitude - z0) * (6.0 * x - 6.0 * x * x) / duration
+    return Setpoints("position", vel, pos)
+
+
+class Shaper:
+    """Integrates u into setpoints; its state (the commands) is reset when flocking starts."""
+
+    def __init__(self, n: int, dt: float, control, safety, frame, arena_min, arena_max, altitude: float):
+        self.n, self.dt = n, dt
+        self.ctl, self.s, self.frame = control, safety, frame
+        self.lo, self.hi = np.asarray(arena_min, float), np.asarray(arena_max, float)
+        self.alt = float(altitude)
+        self.v_cmd = np.zeros((n, 2))
+        self.p_cmd = np.zeros((n, 2))
+
+    def reset(self, pos: np.ndarray) -> None:
+        self.v_cmd[:] = 0.0
+        self.p_cmd[:] = _finite_or(pos[:, :2], 0.0)
+
+    def step(self, u: np.ndarray, pos: np.ndarray, vel: np.ndarray, active: np.ndarray) -> Setpoints:
+        """u (N, 2) policy frame; pos, vel (N, 3) measured world states (nan: unknown)."""
+        s, ctl, dt = self.s, self.ctl, self.dt
+        a_w = clamp_norm(self.frame.vec_to_world(u), s.max_accel_mps2)
+        vmeas = _finite_or(vel[:, :2], 0.0)
+        v_cmd = self.v_cmd + a_w * dt
+        v_cmd = vmeas + clamp_norm(v_cmd - vmeas, MAX_VEL_LEAD)
+        v_cmd = clamp_norm(v_cmd, s.max_speed_mps)
+        v_cmd[~active] = 0.0
+        self.v_cmd = v_cmd
+        sp_vel = np.full((self.n, 3), np.nan)
+        sp_pos = np.full((self.n, 3), np.nan)
+        if ctl.setpoint == "velocity":
+            v_send = clamp_norm(v_cmd + ctl.velocity_lead_s * a_w, s.max_speed_mps)
+            v_send[~active] = 0.0
+            vz = _finite_or(np.clip(ctl.altitude_gain * (self.alt - pos[:, 2]), -MAX_VZ, MAX_VZ), 0.0)
+            sp_vel[:, :2], sp_vel[:, 2] = v_send, vz
+            return Setpoints("velocity", sp_vel, sp_pos)
+        p_cmd = self.p_cmd + v_cmd * dt
+        lead = p_cmd - _finite_or(pos[:, :2], p_cmd)
+        p_cmd = p_cmd - lead + clamp_norm(lead, ctl.max_position_lead_m)
+        p_cmd = np.clip(p_cmd, self.lo[:2] + ARENA_MARGIN, self.hi[:2] - ARENA_MARGIN)
+        self.p_cmd = p_cmd
+        sp_pos[:, :2], sp_pos[:, 2] = p_cmd, self.alt
+        sp_vel[:, :2] = v_cmd
+        return Setpoints("position", sp_vel, sp_pos)
