@@ -72,3 +72,16 @@ def test_tool_prints_both_tables_for_the_named_sets(tmp_path):
     bad = subprocess.run([*r.args[:2], "--policy", str(tmp_path / "none.onnx")],
                          capture_output=True, text=True)
     assert bad.returncode == 1 and "no such file" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_collision_kinds_labels_with_the_controllers_gains_or_the_named_set():
+    tool_path = str(ROOT / "tools" / "collision_kinds.py")
+    run = lambda *a: subprocess.run([sys.executable, tool_path, "--controller", "expert",  # noqa: E731
+                                     "--n", "6", "--trials", "2", *a], capture_output=True,
+                                    text=True, timeout=300)
+    own, soft = run(), run("--expert-gains", "soft")
+    assert own.returncode == 0 and soft.returncode == 0, own.stderr + soft.stderr
+    assert "0 collided; expert label (stiff) saturated" in own.stdout
+    assert "0 collided; expert label (soft) saturated" in soft.stdout
+    bad = run("--expert-gains", "wobbly")
+    assert bad.returncode == 2 and "invalid choice: 'wobbly'" in bad.stderr

@@ -7,7 +7,9 @@ states the controller visits. A diagnostic for docs/learning.md.
     python tools/collision_kinds.py ... --detail     # the colliding pair 50/20/5/1 ticks before
 
 Saturated: a component of the expert's raw action beyond the world's +-umax clip, so the label
-says "full thrust" and nothing about how much. Counted over live robots and ticks.
+says "full thrust" and nothing about how much. Counted over live robots and ticks, with the gains
+the controller was trained with (its metadata; the expert's own for --controller expert) or
+--expert-gains NAME. tools/label_saturation.py compares gain sets.
 """
 
 from __future__ import annotations
@@ -17,7 +19,8 @@ from collections import deque
 
 import numpy as np
 
-from crazyflock.control.expert import expert_action
+from crazyflock.control.expert import (GAIN_SETS, expert_action, gain_set, gain_set_name, saturation,
+                                       trained_gains)
 from crazyflock.evaluate import make_controller
 from crazyflock.world.batch import World
 from crazyflock.world.scenario import training_scenario
@@ -58,9 +61,13 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=8)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--detail", action="store_true", help="the colliding pair before the end")
+    ap.add_argument("--expert-gains", choices=sorted(GAIN_SETS), default=None,
+                    help="label with this gain set (default: the controller's own)")
     a = ap.parse_args()
     sc = training_scenario(a.n)
     world, ctrl = World(sc, a.trials, seed=a.seed), make_controller(a.controller)
+    gains = (gain_set(a.expert_gains) if a.expert_gains else
+             getattr(ctrl, "gains", None) or trained_gains(getattr(ctrl, "metadata", None)))
     ctrl.reset(sc, a.trials, a.seed)
     events, hist = [], deque(maxlen=max(BACK))
     saturated = counted = 0
@@ -69,9 +76,9 @@ def main() -> None:
         was_alive = world.alive.copy()
         u = np.clip(np.asarray(ctrl(world.p, world.v, p_r, v_r, world.obstacles)),
                     -sc.umax, sc.umax)
-        ue = expert_action(world.p, world.v, p_r, v_r, world.obstacles, sc.rc, umax=None)
-        saturated += int((np.abs(ue[was_alive]) > sc.umax).sum())
-        counted += ue[was_alive].size
+        ue = expert_action(world.p, world.v, p_r, v_r, world.obstacles, sc.rc, gains, umax=None)
+        hit, total = saturation(ue, was_alive, sc.umax)
+        saturated, counted = saturated + hit, counted + total
         if a.detail:
             hist.append((world.p.copy(), world.v.copy(), p_r.copy(), u,
                          np.clip(ue, -sc.umax, sc.umax)))
@@ -81,8 +88,9 @@ def main() -> None:
             events.append((int(b), t + 1, "pair" if pair else "obstacle", *_pair(world.p[b]),
                            list(hist)))
     print(f"{a.controller}: N={a.n}, {a.trials} trials, seed {a.seed}, {sc.steps} ticks: "
-          f"{len(events)} collided; expert label saturated (|u*| > {sc.umax:g}) in "
-          f"{saturated / max(counted, 1):.0%} of components on the visited states")
+          f"{len(events)} collided; expert label ({gain_set_name(gains) or gains}) saturated "
+          f"(|u*| > {sc.umax:g}) in {saturated / max(counted, 1):.0%} of components on the "
+          "visited states")
     for b, t, kind, i, j, h in sorted(events, key=lambda e: e[1]):
         print(f"  episode {b}: tick {t} ({t * sc.dt:.2f} s): {kind}"
               + (f" (robots {i}, {j})" if kind == "pair" else ""))

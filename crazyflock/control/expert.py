@@ -53,10 +53,11 @@ class ExpertGains:
 # Named gain sets a training can choose (`crazyflock train --expert-gains NAME`, recorded in the
 # model's metadata.json, which `run_trials` measures its MAE against). "stiff" is the class
 # default above: every model shipped before issue 11 was trained and is evaluated against it.
-# "soft" is stiff with ca, cb and cg divided by 4 (c1 kept): the static balance of the pull to
-# the leader against the potential, so the flock's shape (tau, Dmin), stays the same, while a
-# state off the expert's manifold gets a label 4x smaller, i.e. less often beyond the +-10
-# clip. Measured (tools/label_saturation.py, docs/learning.md): the labels on the shipped STGNN
+# "soft" is stiff with the beta gain halved (cb = ca / 2: tau at N = 20 1.024 instead of 1.076)
+# and then ca, cb, cg all divided by 4 (c1 kept). Dividing the three by the same factor keeps
+# every static balance of the pull to the leader against the potential and the obstacle term,
+# so the flock's shape (tau, Dmin) stays, while a state off the expert's manifold gets a label
+# 4x smaller, i.e. less often beyond the +-10 clip. Measured (tools/label_saturation.py, docs/learning.md): the labels on the shipped STGNN
 # L=3's visited states are saturated in 4.4 / 15.2 / 59.2 % of components at N = 20 / 50 / 100
 # (stiff: 19.4 / 65.4 / 89.1 %); the expert keeps C = 1.00 at N = 20..200 and tau within 8 %
 # of the paper's at N = 20..50 (stiff: 10.9 % over at N = 20); ca * N * dt = 1 at N = 200.
