@@ -1,8 +1,8 @@
 """Closed-loop trials of any `Controller` in the batched world, scored with the paper's metrics.
 
 All trials run as one batch (B = trials) seeded by `seed`. The expert runs in the fused numba
-rollout; any other controller is called once per tick on the whole batch, and the expert labels
-the states it visits (for MAE).
+rollout; any other controller flies `crazyflock.rollout.rollout` (called once per tick on the
+whole batch, finished episodes skipped), and the expert labels the states it visits (for MAE).
 """
 
 from __future__ import annotations
@@ -15,11 +15,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from tqdm import tqdm
 
-from crazyflock.control.expert import (ExpertController, expert_action, expert_rollout,
-                                       trained_gains, warm_up)
+from crazyflock.control.expert import ExpertController, expert_rollout, trained_gains, warm_up
 from crazyflock.errors import UserError
 from crazyflock.metrics import FlockMetrics, summarize
-from crazyflock.world.batch import World
+from crazyflock.rollout import live_episodes, rollout
 from crazyflock.world.scenario import Scenario, sample_initial
 
 
@@ -74,44 +73,39 @@ def run_trials(scenario: Scenario, controller: Controller, trials: int, seed: in
     if isinstance(controller, ExpertController):
         return _run_expert(scenario, controller, trials, seed, record, progress)
     warm_up(rollout=False)  # the serial labeller / termination kernels; no numba thread pool
-    world = World(scenario, trials, seed)
-    controller.reset(scenario, trials, seed)
     gains = trained_gains(getattr(controller, "metadata", None))  # MAE against its own expert
     metrics = FlockMetrics((trials,), scenario.min_dist)
-    obs = world.obstacles
-    traj = [world.p.copy()] if record else None
-    robot_steps = 0
-    t0 = time.perf_counter()
-    with _bar(scenario.steps, f"sim {controller.name}", progress) as bar:
-        for _ in range(scenario.steps):
-            p_r, v_r = world.leader()
-            u = np.clip(np.asarray(controller(world.p, world.v, p_r, v_r, obs), dtype=np.float64),
-                        -scenario.umax, scenario.umax)
-            u_e = expert_action(world.p, world.v, p_r, v_r, obs, scenario.rc, gains,
-                                umax=scenario.umax)
-            metrics.update(world.p, world.v, p_r, v_r, u, u_e, _live(world), obs)
-            robot_steps += int(world.alive.sum()) * scenario.n
-            world.step(u)
-            if record:
-                traj.append(world.p.copy())
-            bar.update(1)
+
+    def score(t, world, p_r, v_r, u, u_e, live):
+        metrics.update(world.p, world.v, p_r, v_r, u, u_e, live, world.obstacles)
+
+    run = rollout(scenario, trials, seed, controller, gains=gains, record=record, on_tick=score,
+                  progress=progress, desc=f"sim {controller.name}")
+    world = run.world
     p_r, v_r = world.leader()
-    metrics.update(world.p, world.v, p_r, v_r, alive=_live(world), obstacles=obs)
-    wall = time.perf_counter() - t0
-    return TrialResult(controller.name, scenario, trials, seed, metrics.episode_values(), wall,
-                       robot_steps, np.array(traj) if record else None,
-                       scenario.leader_trajectory()[0] if record else None)
+    metrics.update(world.p, world.v, p_r, v_r, alive=live_episodes(world),
+                   obstacles=world.obstacles)
+    return TrialResult(controller.name, scenario, trials, seed, metrics.episode_values(),
+                       run.wall_s, run.robot_steps, run.traj,
+                       scenario.leader_trajectory()[0] if record else None,
+                       extra=_backend_of(controller))
+
+
+def _backend_of(controller) -> dict:
+    """Which step backend a learned policy ran on (and why, when it fell back)."""
+    runner = getattr(controller, "runner", None)
+    if runner is None:
+        return {}
+    out = {"backend": getattr(runner.backend, "name", type(runner.backend).__name__)}
+    if getattr(controller, "backend_note", None):
+        out["backend_note"] = controller.backend_note
+    return out
 
 
 def _bar(total: int, desc: str, progress: bool):
     """A tqdm bar on stderr; shown only on a terminal (and never when progress is False)."""
     return tqdm(total=total, desc=desc, unit="tick", disable=None if progress else True,
                 leave=False)
-
-
-def _live(world: World) -> np.ndarray:
-    """Episodes whose current state is to be scored: running, or collided on this very tick."""
-    return (world.collided_at < 0) | (world.collided_at == world.t)
 
 
 def _run_expert(scenario, controller, trials, seed, record, progress) -> TrialResult:
@@ -141,12 +135,16 @@ def _run_expert(scenario, controller, trials, seed, record, progress) -> TrialRe
 
 
 def make_controller(spec: str, loss: float = 0.0, latency: int = 0,
-                    precision: str | None = None) -> Controller:
+                    precision: str | None = None, backend: str | None = None) -> Controller:
     """"expert" | "saber" | a model folder (TorchController) | a .onnx file (OnnxController).
     `loss` (message-loss probability) and `latency` (extra ticks per message) apply to learned
     policies only: expert and saber use no messages. `precision` ("float32" | "float64") is the
-    torch model's arithmetic; an .onnx file's is fixed at export (metadata.precision)."""
+    torch model's arithmetic; an .onnx file's is fixed at export (metadata.precision).
+    `backend` ("auto" | "ort" | "torch", crazyflock.learn.controller) is a model folder's step
+    backend (default auto: ONNX Runtime on an in-memory export for float32, else torch)."""
     spec = str(spec)
+    if backend is not None and (spec in ("expert", "saber") or spec.endswith(".onnx")):
+        raise UserError(f"--backend applies to model folders only, not to '{spec}'")
     comm = {k: v for k, v in (("loss", loss), ("latency", latency)) if v}
     if precision is not None and (spec in ("expert", "saber") or spec.endswith(".onnx")):
         raise UserError(f"--precision applies to model folders only, not to '{spec}'"
@@ -174,7 +172,8 @@ def make_controller(spec: str, loss: float = 0.0, latency: int = 0,
             from crazyflock.learn.controller import TorchController
         except ImportError as exc:
             raise UserError(f"{spec}: model folders need the train extra ({exc})") from None
-        return TorchController(str(path), precision=precision or "float32", **comm)
+        return TorchController(str(path), precision=precision or "float32",
+                               backend=backend or "auto", **comm)
     if path.suffix or "/" in spec or path.exists():
         raise UserError(f"controller: {spec}: no such model folder or .onnx file")
     raise UserError(f"controller: unknown '{spec}' (expected expert, saber, a model folder "

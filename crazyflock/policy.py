@@ -12,6 +12,12 @@ So drone i's command depends only on its own observation, its own memory and the
 heard; batching the rows is a speed-up, not a shared computation. Messages are computed inside
 the same ONNX graph (its `message` output), so one call per tick serves both.
 
+The call in step 3 is the runner's step backend, the one plug-in point: `OrtStep` (one batched
+InferenceSession.run, the default), `PerDrone(backend)` (one call per drone: the reference that
+batching must equal), or `crazyflock.learn.controller.TorchStep` (the torch model, for training
+and parity checks). Sim, DAgger, the benchmarks and the ground station all run this one runner;
+`PolicyController` makes it a `crazyflock.evaluate.Controller`.
+
 The ONNX file carries its contract in `metadata_props` (written by `crazyflock export`): the
 model kind, L, dt, Rc, the observation spec, message/memory sizes and the input/output names.
 `PolicyRunner.load` refuses, with a one-line `UserError` naming the file, a file that is missing,
@@ -51,7 +57,8 @@ def _fmt_shape(shape) -> str:
     return "[" + ", ".join(str(d) for d in shape) + "]"
 
 
-def _open_session(path: Path, threads: int):
+def _open_session(path: Path, threads: int, model: bytes | None = None):
+    """An InferenceSession of `path` (or of the serialized `model`, `path` then only names it)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
@@ -61,7 +68,7 @@ def _open_session(path: Path, threads: int):
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.log_severity_level = 3  # no ORT warnings on the console
     try:
-        return ort.InferenceSession(str(path), sess_options=opts,
+        return ort.InferenceSession(str(path) if model is None else model, sess_options=opts,
                                     providers=["CPUExecutionProvider"])
     except Exception as exc:  # onnxruntime raises its own Fail / InvalidProtobuf / ... types
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -144,14 +151,15 @@ def _check_flight(meta: dict, path, dt, rc) -> None:
                         f"crazyflock computes {OBS_SPEC!r}")
 
 
-def load_session(path, *, dt=None, rc=None, threads: int = 1):
-    """(onnxruntime session, metadata) after every check; UserError on a bad file."""
+def load_session(path, *, dt=None, rc=None, threads: int = 1, model: bytes | None = None):
+    """(onnxruntime session, metadata) after every check; UserError on a bad file. `model`: the
+    serialized graph itself (an in-memory export), `path` then only names it in messages."""
     path = Path(path)
-    if not path.exists():
+    if model is None and not path.exists():
         raise UserError(f"{path}: no such file")
-    if not path.is_file():
+    if model is None and not path.is_file():
         raise UserError(f"{path}: not a file (expected an .onnx policy)")
-    session = _open_session(path, threads)
+    session = _open_session(path, threads, model)
     raw = dict(session.get_modelmeta().custom_metadata_map)
     meta = parse_metadata(raw, path)
     _check_signature(session, meta, path)
@@ -179,23 +187,53 @@ def _smoke_test(session, meta: dict, path) -> None:
             raise UserError(f"{path}: output {name!r} is not finite on a neutral test input")
 
 
+class OrtStep:
+    """Step backend: every row in one InferenceSession.run. Backends map (obs (D,18), memory
+    (D,M), inbox (D,K,S), inbox_mask (D,K)) to (u (D,2), message (D,S), memory_out (D,M)),
+    numpy in and out, rows independent."""
+
+    name = "ort"
+
+    def __init__(self, session):
+        self.session = session
+
+    def __call__(self, obs, memory, inbox, inbox_mask):
+        return self.session.run(None, {"obs": obs, "memory": memory, "inbox": inbox,
+                                       "inbox_mask": inbox_mask})
+
+
+class PerDrone:
+    """Step backend: `inner` called once per row (drone) -- what the batched call must equal."""
+
+    def __init__(self, inner):
+        self.inner, self.name = inner, f"{getattr(inner, 'name', 'step')}-per-drone"
+
+    def __call__(self, obs, memory, inbox, inbox_mask):
+        outs = [self.inner(obs[i:i + 1], memory[i:i + 1], inbox[i:i + 1], inbox_mask[i:i + 1])
+                for i in range(len(obs))]
+        return [np.concatenate(o) for o in zip(*outs)]
+
+
 class PolicyRunner:
     """All drones' policies for one swarm `(N, 2)` or a batch of swarms `(B, N, 2)`.
 
     Stateful like the drones: `reset()` at the start of a flight or episode, then `step(...)`
-    once per tick in time order. Inactive drones (landed, lost) neither send nor are heard, do
-    not count as neighbours in anyone's observation, get u = 0 and start afresh (zero memory)
-    if they come back.
+    once per tick in time order. Inactive drones (landed, lost; in the sim, every drone of a
+    finished episode) neither send nor are heard, do not count as neighbours in anyone's
+    observation, are not run through the backend, get u = 0 and start afresh (zero memory) if
+    they come back. `backend` (default `OrtStep(session)`) computes the rows; `session` may be
+    None when a backend is given.
     """
 
     def __init__(self, session, metadata: dict, path, *, rc: float, n_drones: int,
                  loss: float = 0.0, latency: int = 0, seed: int = 0, max_age: int = 5,
-                 message_dtype: str = "fp32"):
+                 message_dtype: str = "fp32", backend=None):
         if message_dtype not in ("fp32", "fp16"):
             raise UserError(f"message_dtype: expected 'fp32' or 'fp16', got {message_dtype!r}")
         if int(n_drones) < 1:
             raise UserError(f"n_drones: expected >= 1, got {n_drones}")
         self.session, self.metadata, self.path = session, metadata, Path(path)
+        self.backend = backend if backend is not None else OrtStep(session)
         self.rc, self.n = float(rc), int(n_drones)
         self.loss, self.latency, self.seed, self.max_age = float(loss), int(latency), seed, max_age
         self.message_dtype = message_dtype
@@ -283,10 +321,11 @@ class PolicyRunner:
         x = observe(p, v, p_r, v_r, obstacles, self.rc, adj=adj)
         rows = self.memory.shape[0]
         k = inbox.shape[-2]
-        # 3. every drone in one call; rows never mix
-        u, message, memory = self._infer(x.reshape(rows, OBS_DIM).astype(self.dtype),
-                                         self.memory, inbox.reshape(rows, k, self.message_dim),
-                                         mask.reshape(rows, k))
+        # 3. every active drone in one backend call; rows never mix
+        u, message, memory = self._compute(x.reshape(rows, OBS_DIM).astype(self.dtype),
+                                           inbox.reshape(rows, k, self.message_dim),
+                                           mask.reshape(rows, k),
+                                           None if act is None else act.reshape(rows))
         # 4. broadcast; heard from next tick on
         if self.message_dtype == "fp16":
             message = message.astype(np.float16).astype(self.dtype)
@@ -294,21 +333,28 @@ class PolicyRunner:
         self.memory = memory
         u = u.astype(np.float64).reshape(batch_shape + (self.n, 2))
         self._sent_by = self._sent_by[1:] + [None if act is None else act.copy()]
-        if act is not None:
-            u[~act] = 0.0
-            self.memory[~act.reshape(rows)] = 0.0   # a drone that comes back starts afresh
         self.last_heard = self.radio.heard
         self.t += 1
         return u
 
-    def _infer(self, obs, memory, inbox, inbox_mask):
-        """All rows in one InferenceSession.run (tools/bench_policy.py swaps this out)."""
-        return self.session.run(None, {"obs": obs, "memory": memory, "inbox": inbox,
-                                       "inbox_mask": inbox_mask})
+    def _compute(self, obs, inbox, mask, on):
+        """(u, message, memory_out) of every row; with `on` (rows,) bools only those rows go
+        through the backend, the others get zeros (u 0, nothing worth hearing, memory afresh)."""
+        if on is None:
+            return self.backend(obs, self.memory, inbox, mask)
+        u = np.zeros((len(obs), 2), self.dtype)
+        message = np.zeros((len(obs), self.message_dim), self.dtype)
+        memory = np.zeros_like(self.memory)
+        idx = np.flatnonzero(on)
+        if len(idx):
+            u[idx], message[idx], memory[idx] = self.backend(obs[idx], self.memory[idx],
+                                                             inbox[idx], mask[idx])
+        return u, message, memory
 
     def describe(self) -> str:
         m = self.metadata
         return (f"{self.path.name}: {m['kind']} L={m['L']} {m['precision']} "
+                f"({getattr(self.backend, 'name', type(self.backend).__name__)}) "
                 f"dt={m['dt']:g} s Rc={m['rc']:g} m, "
                 f"message {self.message_dim} numbers = {self.message_bytes['fp32']} B fp32 / "
                 f"{self.message_bytes['fp16']} B fp16 (fits a 60-byte P2P packet: "
@@ -316,28 +362,56 @@ class PolicyRunner:
                 f"fp16 {'yes' if self.fits_p2p['fp16'] else 'no'})")
 
 
-class OnnxController:
-    """`crazyflock sim --controller FILE.onnx`: the deployed per-drone path as a Controller.
+class PolicyController:
+    """A `PolicyRunner` as a `crazyflock.evaluate.Controller`: B episodes x N drones through the
+    comm emulator (loss, latency), the observations and one backend call per tick. Finished
+    episodes are passed as `live=False` and skip the backend. Subclasses give `metadata`,
+    `name`, `path` and `make_backend()`."""
 
-    Runs the B episodes x N drones of `run_trials` through the comm emulator (loss, latency),
-    the observations and one batched ONNX call per tick.
-    """
+    takes_live = True          # run_trials / rollout pass which episodes are still running
+
+    def __init__(self, loss: float = 0.0, latency: int = 0, max_age: int = 5,
+                 message_dtype: str = "fp32"):
+        self.loss, self.latency, self.max_age = float(loss), int(latency), int(max_age)
+        self.message_dtype = message_dtype
+        Radio(1, 1, loss=self.loss, latency=self.latency, max_age=self.max_age)  # fail now
+        self.runner = None
+
+    def make_backend(self):
+        raise NotImplementedError
+
+    def check(self, scenario) -> None:
+        """A UserError if the policy was trained for another dt or Rc than `scenario`'s."""
+        _check_flight(self.metadata, self.path, scenario.dt, scenario.rc)
+
+    def reset(self, scenario, batch: int, seed: int) -> None:
+        self.check(scenario)
+        self.runner = PolicyRunner(None, self.metadata, self.path, rc=scenario.rc,
+                                   n_drones=scenario.n, loss=self.loss, latency=self.latency,
+                                   seed=seed, max_age=self.max_age,
+                                   message_dtype=self.message_dtype, backend=self.make_backend())
+
+    def __call__(self, p, v, p_r, v_r, obstacles, live=None):
+        """u `(B, N, 2)` (or `(N, 2)`); live `(B,)`: episodes still running (others get 0)."""
+        if self.runner is None:
+            raise RuntimeError(f"{type(self).__name__}: call reset(scenario, batch, seed) first")
+        active = None
+        if live is not None:
+            live = np.asarray(live, dtype=bool)
+            active = np.broadcast_to(live[..., None], live.shape + (self.runner.n,))
+        return self.runner.step(p, v, p_r, v_r, obstacles, active)
+
+
+class OnnxController(PolicyController):
+    """`crazyflock sim --controller FILE.onnx`: the deployed per-drone path as a Controller."""
 
     def __init__(self, path, loss: float = 0.0, latency: int = 0, threads: int | None = None,
                  message_dtype: str = "fp32"):
+        super().__init__(loss, latency, message_dtype=message_dtype)
         self.path = Path(path)
         threads = threads or int(os.environ.get("CRAZYFLOCK_ORT_THREADS", "1"))
         self.session, self.metadata = load_session(self.path, threads=threads)
-        self.loss, self.latency, self.message_dtype = float(loss), int(latency), message_dtype
-        Radio(1, 1, loss=self.loss, latency=self.latency)  # bad loss/latency: fail now
         self.name = self.path.stem
-        self.runner = None
 
-    def reset(self, scenario, batch: int, seed: int) -> None:
-        _check_flight(self.metadata, self.path, scenario.dt, scenario.rc)
-        self.runner = PolicyRunner(self.session, self.metadata, self.path, rc=scenario.rc,
-                                   n_drones=scenario.n, loss=self.loss, latency=self.latency,
-                                   seed=seed, message_dtype=self.message_dtype)
-
-    def __call__(self, p, v, p_r, v_r, obstacles):
-        return self.runner.step(p, v, p_r, v_r, obstacles)
+    def make_backend(self):
+        return OrtStep(self.session)

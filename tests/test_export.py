@@ -115,7 +115,7 @@ def _sim(controller, tmp_path, tag, extra=()):
 
 def test_sim_same_metrics_through_torch_folder_and_onnx(exported, tmp_path, capsys):
     folder, out = exported
-    a, b = _sim(folder, tmp_path, "torch"), _sim(out, tmp_path, "onnx")
+    a, b = _sim(folder, tmp_path, "torch", ("--backend", "torch")), _sim(out, tmp_path, "onnx")
     assert a["completion_rate"] == b["completion_rate"]
     assert a["mae"]["mean"] is not None
     assert abs(a["mae"]["mean"] - b["mae"]["mean"]) <= 1e-3
@@ -210,7 +210,7 @@ def test_shipped_stgnn_l3_sim_parity(tmp_path, capsys):
     yet been amplified by the closed loop (tests/test_onnx_closed_loop.py shows the growth)."""
     folder, out = _shipped("stgnn_l3")
     extra = ("--trials", "20", "--steps", "150", "--seed", "0")
-    a = _sim(folder, tmp_path, "torch", extra)
+    a = _sim(folder, tmp_path, "torch", (*extra, "--backend", "torch"))
     b = _sim(out, tmp_path, "onnx", extra)
     assert a["completion_rate"] == b["completion_rate"]
     assert abs(a["mae"]["mean"] - b["mae"]["mean"]) <= 1e-3
@@ -226,7 +226,8 @@ def test_lossy_radio_same_through_torch_and_onnx(exported):
 
     folder, out = exported
     s = training_scenario(20, steps=40)
-    a = run_trials(s, TorchController(folder, loss=0.3, latency=1), 2, seed=5, progress=False)
+    a = run_trials(s, TorchController(folder, loss=0.3, latency=1, backend="torch"), 2, seed=5,
+                   progress=False)
     b = run_trials(s, OnnxController(out, loss=0.3, latency=1), 2, seed=5, progress=False)
     assert np.array_equal(a.values["completed"], b.values["completed"])
     np.testing.assert_allclose(a.values["mae"], b.values["mae"], atol=1e-3, rtol=0)

@@ -25,7 +25,7 @@ import pytest
 pytest.importorskip("torch")
 
 from crazyflock.evaluate import run_trials  # noqa: E402
-from crazyflock.policy import OnnxController  # noqa: E402
+from crazyflock.policy import OnnxController, PerDrone  # noqa: E402
 from crazyflock.world.scenario import training_scenario  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -45,15 +45,8 @@ def _need_shipped():
 class _PerDrone(OnnxController):
     """The same ONNX file, one InferenceSession.run per drone."""
 
-    def reset(self, scenario, batch, seed):
-        super().reset(scenario, batch, seed)
-        batched = self.runner._infer
-
-        def infer(obs, memory, inbox, mask):
-            outs = [batched(obs[i:i + 1], memory[i:i + 1], inbox[i:i + 1], mask[i:i + 1])
-                    for i in range(len(obs))]
-            return [np.concatenate(o) for o in zip(*outs)]
-        self.runner._infer = infer
+    def make_backend(self):
+        return PerDrone(super().make_backend())
 
 
 @pytest.mark.slow
@@ -63,7 +56,7 @@ def test_closed_loop_divergence_is_float_chaos():
 
     s = training_scenario(20, steps=max(TICKS))
     runs = {name: run_trials(s, ctrl, 2, seed=0, record=True, progress=False) for name, ctrl in (
-        ("torch", TorchController(FOLDER)), ("onnx", OnnxController(ONNX)),
+        ("torch", TorchController(FOLDER, backend="torch")), ("onnx", OnnxController(ONNX)),
         ("onnx-per-drone", _PerDrone(ONNX)))}
     gap = {pair: np.abs(runs[pair[0]].traj - runs[pair[1]].traj).max(axis=(1, 2, 3))
            for pair in (("torch", "onnx"), ("onnx", "onnx-per-drone"))}

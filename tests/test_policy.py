@@ -19,7 +19,7 @@ from onnx import TensorProto, helper, numpy_helper  # noqa: E402
 
 from crazyflock.cli import main  # noqa: E402
 from crazyflock.errors import UserError  # noqa: E402
-from crazyflock.policy import FORMAT, OBS_SPEC, PolicyRunner  # noqa: E402
+from crazyflock.policy import FORMAT, OBS_SPEC, PerDrone, PolicyRunner  # noqa: E402
 
 S, M = 4, 3
 
@@ -132,20 +132,39 @@ def test_one_batched_call_equals_one_call_per_drone(tiny):
     """Rows never mix: the batched ORT call gives every drone what its own call gives."""
     r = PolicyRunner.load(tiny, dt=0.01, rc=1.0, n_drones=12)
     calls = []
-    batched = r._infer
+    batched = r.backend
 
-    def per_drone(obs, memory, inbox, mask):
+    def counted(obs, memory, inbox, mask):
         calls.append(len(obs))
-        outs = [batched(obs[i:i + 1], memory[i:i + 1], inbox[i:i + 1], mask[i:i + 1])
-                for i in range(len(obs))]
-        return [np.concatenate(o) for o in zip(*outs)]
+        return batched(obs, memory, inbox, mask)
 
     ps, vs = drift(12, 8)
     u_batched, _ = roll(r, ps, vs)
-    r._infer = per_drone
+    r.backend = PerDrone(counted)
     u_single, _ = roll(r, ps, vs)
-    assert calls == [12] * 8
+    assert calls == [1] * (12 * 8)
     np.testing.assert_allclose(u_batched, u_single, atol=1e-6, rtol=0)
+
+
+def test_inactive_drones_skip_the_backend(tiny):
+    """Inactive rows are not run: the backend sees only the active drones, which get what a
+    swarm of only them gets."""
+    r = PolicyRunner.load(tiny, dt=0.01, rc=1.0, n_drones=8)
+    seen = []
+    inner = r.backend
+
+    def spy(obs, memory, inbox, mask):
+        seen.append(len(obs))
+        return inner(obs, memory, inbox, mask)
+
+    r.backend = spy
+    ps, vs = drift(8, 5)
+    active = np.arange(8) % 3 != 0
+    u, _ = roll(r, ps, vs, active=active)
+    assert seen == [int(active.sum())] * 5 and not u[:, ~active].any()
+    alone = PolicyRunner.load(tiny, dt=0.01, rc=1.0, n_drones=int(active.sum()))
+    u_alone, _ = roll(alone, ps[:, active], vs[:, active])
+    np.testing.assert_allclose(u[:, active], u_alone, atol=1e-6, rtol=0)
 
 
 def test_batch_of_swarms_equals_swarms_one_by_one(tiny):

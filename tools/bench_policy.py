@@ -41,17 +41,9 @@ sys.path.insert(0, str(ROOT))
 
 from crazyflock.learn.export import record_expert  # noqa: E402
 from crazyflock.observe import observe  # noqa: E402
-from crazyflock.policy import PolicyRunner  # noqa: E402
+from crazyflock.policy import PerDrone, PolicyRunner  # noqa: E402
 
 VARIANTS = ("ort-batched", "ort-per-drone", "ort-trainform", "torch-eager")
-
-
-def per_drone(batched):
-    def infer(obs, memory, inbox, mask):
-        outs = [batched(obs[i:i + 1], memory[i:i + 1], inbox[i:i + 1], mask[i:i + 1])
-                for i in range(len(obs))]
-        return [np.concatenate(o) for o in zip(*outs)]
-    return infer
 
 
 def torch_eager(step):
@@ -98,9 +90,9 @@ def bench_n(n, onnx_path, trainform, step, args):
         r = PolicyRunner.load(trainform if name == "ort-trainform" else onnx_path,
                               dt=scenario.dt, rc=scenario.rc, n_drones=n, threads=args.threads)
         if name == "ort-per-drone":
-            r._infer = per_drone(r._infer)
+            r.backend = PerDrone(r.backend)
         elif name == "torch-eager":
-            r._infer = torch_eager(step)
+            r.backend = torch_eager(step)
         runners[name] = r
     times = {name: [] for name in VARIANTS}
     us = {name: [] for name in VARIANTS}
@@ -124,7 +116,7 @@ def bench_n(n, onnx_path, trainform, step, args):
         t1 = time.perf_counter()
         x = observe(ps[t], vs[t], prs[t], vrs[t], obs, r.rc).astype(np.float32)
         t2 = time.perf_counter()
-        _, msg, r.memory = r._infer(x, r.memory, inbox, mask)
+        _, msg, r.memory = r.backend(x, r.memory, inbox, mask)
         t3 = time.perf_counter()
         r.radio.send(msg)
         stages["comm"].append(t1 - t0)

@@ -1,19 +1,35 @@
-"""Expert-rollout throughput: the fused numba kernel vs a plain per-episode numpy loop.
+"""Closed-loop throughput: the expert world, and learned policies before / after a change.
 
-    .venv/bin/python tools/bench_sim.py [--quick]
+    .venv/bin/python tools/bench_sim.py [--quick]                      # expert + policies
+    .venv/bin/python tools/bench_sim.py --policy [--before REV]        # learned policies only
 
-Both run the same expert on the training scenario, side by side in this one run. The plain loop
-steps one episode at a time with numpy over robots (as gym-flock steps an env: expert, integrate,
-collision test, per tick); it is timed on a few episodes and reported per robot-step. Start-up
-(numba compile / cache load) is excluded. Target: >= 1e7 robot-steps/s at N = 20 (B = 256) on
-2 cores, >= 100x the plain loop.
+Expert: the fused numba kernel vs a plain per-episode numpy loop, side by side in this one run.
+The plain loop steps one episode at a time with numpy over robots (as gym-flock steps an env:
+expert, integrate, collision test, per tick); it is timed on a few episodes and reported per
+robot-step. Start-up (numba compile / cache load) is excluded. Target: >= 1e7 robot-steps/s at
+N = 20 (B = 256) on 2 cores, >= 100x the plain loop.
+
+Learned policies: `crazyflock.evaluate.run_trials` of a model folder (`--model`, default
+models/stgnn_l3) and of its .onnx export at N = 20 / 50 / 100 (--trials episodes as one batch,
+--steps ticks, seed 0), robot-steps/s as `crazyflock sim` reports it (robots x ticks of running
+episodes per second of stepping). Each cell runs in its own process. `--before REV` runs every
+cell a second time on the code of git revision REV (`git archive REV`, imported instead of this
+checkout), interleaved cell by cell so that both see the same machine load, and prints the
+ratio: the before / after figure of a change, reproducible from its commit.
 """
 
 from __future__ import annotations
 
 import argparse
+import inspect
+import json
 import os
+import subprocess
+import sys
+import tarfile
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -35,11 +51,74 @@ def plain_loop(scenario, p0, v0, steps):
                 break
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="shorter runs (noisier)")
-    args = ap.parse_args()
+ROOT = Path(__file__).resolve().parents[1]
+SIZES = (20, 50, 100)
 
+
+def policy_cell(spec: str, n: int, trials: int, steps: int) -> dict:
+    """One learned-policy cell on whatever `crazyflock` this process imports."""
+    from crazyflock.evaluate import make_controller, run_trials
+    from crazyflock.world import training_scenario
+
+    kw = {}
+    if not spec.endswith(".onnx") and "backend" in inspect.signature(make_controller).parameters:
+        kw["backend"] = "auto"                     # the default; older code has no backends
+    ctrl = make_controller(spec, **kw)
+    scenario = training_scenario(n, steps)
+    run_trials(training_scenario(n, 3), ctrl, trials, 1, progress=False)   # warm-up, untimed
+    res = run_trials(scenario, ctrl, trials, 0, progress=False)
+    s = res.summary()
+    return dict(rate=s["robot_steps_per_s"], wall=res.wall_s, completion=s["completion_rate"],
+                backend=res.extra.get("backend", "ort" if spec.endswith(".onnx") else "torch"))
+
+
+def run_cell(spec, n, trials, steps, code: Path | None) -> dict:
+    """policy_cell in a fresh process, importing crazyflock from `code` (None: this checkout)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    if code is not None:
+        env["PYTHONPATH"] = str(code)
+    cmd = [sys.executable, __file__, "--cell", spec, str(n), str(trials), str(steps)]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=code or ROOT)
+    if r.returncode != 0:
+        raise SystemExit(f"bench_sim: cell {spec} N={n} failed:\n{r.stderr[-2000:]}")
+    return json.loads(r.stdout.strip().splitlines()[-1])
+
+
+def checkout(rev: str, where: Path) -> Path:
+    """The crazyflock package of git revision `rev`, extracted under `where`."""
+    blob = subprocess.run(["git", "archive", rev, "crazyflock"], cwd=ROOT, capture_output=True,
+                          check=True).stdout
+    path = where / "archive.tar"
+    path.write_bytes(blob)
+    with tarfile.open(path) as tar:
+        tar.extractall(where, filter="data")
+    return where
+
+
+def bench_policies(args) -> None:
+    folder = Path(args.model)
+    specs = [str(folder), str(folder.with_suffix(".onnx"))]
+    print(f"learned policies: {args.trials} trials x {args.steps} ticks per cell, seed 0, "
+          f"1 thread, load average {os.getloadavg()[0]:.2f} at start")
+    with tempfile.TemporaryDirectory() as tmp:
+        before = checkout(args.before, Path(tmp)) if args.before else None
+        head = f"{'policy':<28}{'N':>4}{'robot-steps/s':>15}{'C':>6}  backend"
+        print(head + (f"{'before ' + args.before[:10]:>22}{'C':>6}  backend  ratio"
+                      if before else ""))
+        for n in SIZES:
+            for spec in specs:
+                old = run_cell(spec, n, args.trials, args.steps, before) if before else None
+                new = run_cell(spec, n, args.trials, args.steps, None)
+                line = (f"{Path(spec).name:<28}{n:>4}{new['rate']:>15.3g}{new['completion']:>6.2f}"
+                        f"  {new['backend']:<7}")
+                if old:
+                    line += (f"{old['rate']:>22.3g}{old['completion']:>6.2f}  {old['backend']:<7}"
+                             f"  {new['rate'] / old['rate']:.2f}x")
+                print(line, flush=True)
+    print(f"load average at end {os.getloadavg()[0]:.2f}")
+
+
+def bench_expert(args) -> None:
     import numba
 
     from crazyflock.control.expert import expert_rollout, warm_up
@@ -63,6 +142,28 @@ def main() -> None:
         plain = few * psteps * n / (time.perf_counter() - t0)
         print(f"N={n:<3} B={batch:<8}{fused:>16.3g}{plain:>20.3g}{fused / plain:>8.0f}x"
               f"   robot-steps/s ({steps} ticks; plain: {few} episodes x {psteps} ticks)")
+
+
+def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--cell":     # one cell, in a child process
+        spec, n, trials, steps = sys.argv[2], *map(int, sys.argv[3:6])
+        print(json.dumps(policy_cell(spec, n, trials, steps)))
+        return
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter runs (noisier)")
+    ap.add_argument("--policy", action="store_true", help="learned policies only")
+    ap.add_argument("--model", default=str(ROOT / "models" / "stgnn_l3"),
+                    help="model folder (its .onnx export next to it is benched too)")
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--steps", type=int, default=None, help="ticks per episode (default 600; "
+                    "--quick 200)")
+    ap.add_argument("--before", default=None, metavar="REV",
+                    help="also run every policy cell on the code of this git revision")
+    args = ap.parse_args()
+    args.steps = args.steps or (200 if args.quick else 600)
+    if not args.policy:
+        bench_expert(args)
+    bench_policies(args)
 
 
 if __name__ == "__main__":

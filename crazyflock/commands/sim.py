@@ -1,7 +1,7 @@
 """`crazyflock sim`: closed-loop trials in the 2-D world, the paper's metrics as a table and JSON.
 
     crazyflock sim --controller expert --n 20 --trials 20 --seed 0 [--steps S] [--precision P]
-                   [--json out.json] [--plot traj.png] [--loss P] [--latency T]
+                   [--backend B] [--json out.json] [--plot traj.png] [--loss P] [--latency T]
 """
 
 from __future__ import annotations
@@ -30,6 +30,9 @@ def add_arguments(parser):
     parser.add_argument("--precision", choices=tuple(PRECISIONS), default=None,
                         help="arithmetic of a model folder's torch policy (default float32; "
                              "float64 to compare with a float64 ONNX export in closed loop)")
+    parser.add_argument("--backend", choices=("auto", "ort", "torch"), default=None,
+                        help="step backend of a model folder's policy (default auto: ONNX Runtime "
+                             "on an in-memory export for float32, else torch)")
     parser.add_argument("--json", type=Path, default=None, help="write the metrics to this JSON file")
     parser.add_argument("--plot", type=Path, default=None,
                         help="draw one episode's trajectories (like the paper's Fig. 2) to this image")
@@ -122,7 +125,7 @@ def run(args) -> int:
 
     scenario = training_scenario(args.n, args.steps)
     controller = make_controller(args.controller, loss=args.loss, latency=args.latency,
-                                 precision=args.precision)
+                                 precision=args.precision, backend=args.backend)
     result = run_trials(scenario, controller, args.trials, args.seed,
                         record=args.plot is not None, progress=not args.no_progress)
     summary = result.summary()

@@ -46,7 +46,7 @@ def add_arguments(parser):
                         help="optional wall-clock safety cap per DAgger refit (default none)")
     parser.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto",
                         help="where to fit (default auto: cuda if torch sees a GPU, else cpu; "
-                             "rollouts run on CPU)")
+                             "DAgger rollouts: torch on cuda, ONNX Runtime on cpu)")
     parser.add_argument("--data", default=None,
                         help="expert dataset cache (.npz, created if missing)")
     parser.add_argument("--threads", type=int, default=1,

@@ -1,42 +1,124 @@
-"""`TorchController`: a trained model folder as a `Controller` (docs/architecture.md).
+"""`TorchController`: a trained model folder (or an in-memory model) as a `Controller`.
 
-Runs exactly what would run on board: each robot's `DroneStep` on its own observation, its own
-memory and the messages it heard through `crazyflock.comm.Radio` (loss-free by default), for
-B episodes x N robots in one batched call per tick.
+Runs exactly what would run on board, through the one decentralized runner
+(`crazyflock.policy.PolicyRunner`: radio, each drone's observation, one step-backend call for
+all B episodes x N drones per tick). The step backend is
+
+* "torch": `TorchStep`, the model's `DroneStep` in torch (cpu or cuda) -- the reference;
+* "ort": the same `DroneStep` (deploy form) exported in memory to ONNX (TorchScript exporter,
+  ~1 s) and run by ONNX Runtime: ~3x faster than torch eager on CPU at the batch sizes of
+  evaluation and DAgger (tools/bench_sim.py), checked against torch on random inputs at load;
+* "auto" (default): "ort" for float32 on CPU when onnx / onnxruntime can export and run it,
+  else "torch".
 """
 
 from __future__ import annotations
 
+import io
+import logging
+import warnings
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from crazyflock.comm import Radio
 from crazyflock.errors import UserError
 from crazyflock.learn import checkpoint
-from crazyflock.observe import observe
-from crazyflock.policy import precision_dtype
+from crazyflock.policy import (INPUTS, OUTPUTS, OrtStep, PolicyController, load_session,
+                               precision_dtype)
+
+BACKENDS = ("auto", "ort", "torch")
+ORT_TOLERANCE = 1e-4      # max |ORT - torch| on random inputs, as `crazyflock export`'s gate
 
 
-class TorchController:
+class TorchStep:
+    """Step backend: the model's DroneStep in torch on `device` (default: the model's)."""
+
+    name = "torch"
+
+    def __init__(self, model, device=None):
+        self.device = torch.device(device) if device is not None else model.obs_mean.device
+        self.step = model.drone_step().to(self.device).eval()
+
+    def __call__(self, obs, memory, inbox, inbox_mask):
+        args = (torch.from_numpy(np.ascontiguousarray(a)).to(self.device)
+                for a in (obs, memory, inbox, inbox_mask))
+        with torch.inference_mode():
+            return [o.cpu().numpy() for o in self.step(*args)]
+
+
+def ort_step(model, metadata: dict, name: str = "model", threads: int = 1) -> OrtStep:
+    """The model's deploy-form DroneStep exported in memory and opened in ONNX Runtime (float32,
+    CPU); a ValueError if the export fails or differs from torch by > ORT_TOLERANCE."""
+    import copy
+
+    import onnx
+
+    from crazyflock.learn.export import _example_inputs, metadata_props
+
+    cpu = copy.deepcopy(model).cpu().float().eval()
+    step = cpu.drone_step(deploy=True).eval()
+    buf = io.BytesIO()
+    axes = {"obs": {0: "D"}, "memory": {0: "D"}, "inbox": {0: "D", 1: "K"},
+            "inbox_mask": {0: "D", 1: "K"}, "u": {0: "D"}, "message": {0: "D"},
+            "memory_out": {0: "D"}}
+    logging.getLogger("torch.onnx").setLevel(logging.ERROR)
+    try:
+        with warnings.catch_warnings(), torch.no_grad():
+            warnings.simplefilter("ignore")
+            torch.onnx.export(step, _example_inputs(step, 3, 2), buf, dynamo=False,
+                              input_names=list(INPUTS), output_names=list(OUTPUTS),
+                              dynamic_axes=axes, opset_version=18)
+        proto = onnx.load_from_string(buf.getvalue())
+        widths = {"u": 2, "message": cpu.message_dim, "memory_out": cpu.memory_dim}
+        for out in proto.graph.output:            # the exporter leaves these symbolic
+            out.type.tensor_type.shape.dim[1].dim_value = widths[out.name]
+        for key, value in metadata_props(cpu, metadata, name).items():
+            entry = proto.metadata_props.add()
+            entry.key, entry.value = key, value
+        session, _ = load_session(f"{name} (in-memory export)", threads=threads,
+                                  model=proto.SerializeToString())
+    except (RuntimeError, ValueError, TypeError, UserError, onnx.checker.ValidationError) as exc:
+        raise ValueError(f"ONNX export failed ({str(exc).strip().splitlines()[0][:200]})") from None
+    worst = 0.0
+    for i, (d, k) in enumerate(((7, 3), (1, 1), (20, 5))):
+        args = _example_inputs(step, d, k, seed=100 + i)
+        with torch.no_grad():
+            ref = [t.numpy() for t in step(*args)]
+        got = session.run(None, dict(zip(INPUTS, (a.numpy() for a in args))))
+        worst = max(worst, max(float(np.abs(r - g).max()) for r, g in zip(ref, got)))
+    if not worst <= ORT_TOLERANCE:
+        raise ValueError(f"ONNX export differs from torch by {worst:.3g} (> {ORT_TOLERANCE:g})")
+    return OrtStep(session)
+
+
+class TorchController(PolicyController):
     """`TorchController("models/stgnn_l3")`; `reset(scenario, batch, seed)`, then one call per
     tick: `u = ctrl(p, v, p_r, v_r, obstacles)` -> `(B, N, 2)` (or `(N, 2)` for one swarm)."""
 
     def __init__(self, path, loss: float = 0.0, latency: int = 0, max_age: int = 5,
-                 model=None, metadata=None, precision: str = "float32"):
+                 model=None, metadata=None, precision: str = "float32", backend: str = "auto",
+                 device=None):
         """precision "float64" widens the weights and every tensor (and the radio's messages):
-        the reference a float64 ONNX export is compared with in closed loop (docs/policy.md)."""
-        self.dtype = precision_dtype(precision)
+        the reference a float64 ONNX export is compared with in closed loop (docs/policy.md);
+        it always runs the torch backend. device: where TorchStep runs (default the model's)."""
+        super().__init__(loss, latency, max_age)
+        if backend not in BACKENDS:
+            raise UserError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
+        precision_dtype(precision)
         if model is None:
             model, metadata = checkpoint.load(path)
         if precision == "float64":
             model = model.double()
-        self.model, self.metadata = model.eval(), dict(metadata or {})
-        self.step = model.drone_step().eval()
+        self.model, self.precision = model.eval(), precision
         self.name = Path(path).name if path is not None else f"{model.kind}_l{model.L}"
-        self.loss, self.latency, self.max_age = loss, latency, max_age
-        self.radio = None
+        self.path = Path(path) if path is not None else Path(self.name)
+        self.source = dict(metadata or {})
+        self.metadata = dict(kind=model.kind, L=model.L, precision=precision,
+                             message_dim=model.message_dim, memory_dim=model.memory_dim,
+                             dt=self.source.get("dt"), rc=self.source.get("rc"),
+                             expert=self.source.get("expert"))
+        self.backend_name, self.backend_note = self._choose(backend, device)
 
     @classmethod
     def from_model(cls, model, name: str | None = None, **kw) -> "TorchController":
@@ -45,35 +127,32 @@ class TorchController:
         ctrl.name = name or ctrl.name
         return ctrl
 
-    def reset(self, scenario, batch: int, seed: int) -> None:
+    def _choose(self, backend: str, device):
+        """("ort" | "torch", why) and the backend object, built once."""
+        self._device = device
+        on_cpu = (torch.device(device) if device is not None
+                  else self.model.obs_mean.device).type == "cpu"
+        if backend == "torch" or (backend == "auto" and (self.precision != "float32"
+                                                         or not on_cpu)):
+            self._backend = TorchStep(self.model, device)
+            return "torch", None
+        if self.precision != "float32":
+            raise UserError("backend ort: float32 only (float64 is the torch reference)")
+        try:
+            self._backend = ort_step(self.model, self.source, self.name)
+            return "ort", None
+        except (ImportError, ValueError) as exc:
+            if backend == "ort":
+                raise UserError(f"{self.name}: backend ort: {exc}") from None
+            self._backend = TorchStep(self.model, device)
+            return "torch", f"ort unavailable: {exc}"
+
+    def make_backend(self):
+        return self._backend
+
+    def check(self, scenario) -> None:
         for key, have in (("dt", scenario.dt), ("rc", scenario.rc)):
             want = self.metadata.get(key)
             if want is not None and abs(float(want) - float(have)) > 1e-9:
                 raise UserError(f"{self.name}: model trained with {key} = {want}, the scenario "
                                 f"has {key} = {have}")
-        self.n, self.batch, self.rc = scenario.n, int(batch), scenario.rc
-        self.radio = Radio(self.n, self.step.message_dim, rc=self.rc, batch_shape=(self.batch,),
-                           loss=self.loss, latency=self.latency, max_age=self.max_age,
-                           seed=seed, dtype=self.dtype)
-        self.memory = self.model.initial_memory(self.batch * self.n, dtype=self.model.obs_mean.dtype)
-
-    def __call__(self, p, v, p_r, v_r, obstacles) -> np.ndarray:
-        if self.radio is None:
-            raise RuntimeError("TorchController: call reset(scenario, batch, seed) first")
-        p = np.asarray(p, dtype=np.float64)
-        single = p.ndim == 2
-        shape = (self.batch, self.n)
-        p = p.reshape(shape + (2,))
-        v = np.asarray(v, dtype=np.float64).reshape(shape + (2,))
-        p_r = np.broadcast_to(np.asarray(p_r, dtype=np.float64), (self.batch, 2))
-        v_r = np.broadcast_to(np.asarray(v_r, dtype=np.float64), (self.batch, 2))
-        X = observe(p, v, p_r, v_r, obstacles, self.rc).astype(self.dtype)
-        inbox, mask = self.radio.receive(p)
-        d = self.batch * self.n
-        with torch.no_grad():
-            u, msg, self.memory = self.step(torch.from_numpy(X.reshape(d, -1)), self.memory,
-                                            torch.from_numpy(inbox.reshape(d, -1, inbox.shape[-1])),
-                                            torch.from_numpy(mask.reshape(d, -1)))
-        self.radio.send(msg.numpy().reshape(shape + (-1,)))
-        u = u.numpy().astype(np.float64).reshape(shape + (2,))
-        return u[0] if single else u

@@ -13,7 +13,6 @@ Reproducible: every random draw (initial swarms, kicks, model init, epoch order)
 
 from __future__ import annotations
 
-import copy
 import subprocess
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -93,7 +92,8 @@ def git_commit(folder: Path | None = None) -> str | None:
 def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig(),
                  data: Dataset | None = None, log=print, progress: bool | None = None,
                  aggr: str = "mean", hidden: int = 128, device: str = "cpu"):
-    """Train one model end to end on `device` ("cpu" | "cuda" | "auto"; rollouts run on CPU).
+    """Train one model end to end on `device` ("cpu" | "cuda" | "auto"; DAgger's rollouts run
+    the model through ONNX Runtime on CPU, through torch on cuda).
     Returns (model on CPU, metadata dict for checkpoint.save)."""
     t0 = time.perf_counter()
     dev = resolve_device(device)
@@ -117,9 +117,8 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
     dagger = []
     for k in range(1, cfg.iterations + 1):
         beta = cfg.beta(k)
-        rollout_model = model if dev.type == "cpu" else copy.deepcopy(model).cpu()
-        ctrl = TorchController.from_model(rollout_model, name=name)
         tk = time.perf_counter()
+        ctrl = TorchController.from_model(model, name=name)   # ORT on CPU, torch on cuda
         new = collect(scenario, cfg.episodes_per_iter, seed=20_000 + 100 * cfg.seed + k,
                       policy=ctrl, beta=beta, gains=gains)
         new.source[:] = k
@@ -131,6 +130,7 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
         fits.append(rec)
         dagger.append(dict(iteration=k, beta=beta, episodes=cfg.episodes_per_iter,
                            survived=survived, rollout_seconds=rollout_s,
+                           rollout_backend=ctrl.backend_name,
                            val=rec["best_val"], epochs=rec["epochs"]))
         log(f"{name} dagger {k}: beta {beta:.3f}, mixture flew {survived:.0%} of episodes "
             f"without collision, {data.episodes} episodes, val {rec['best_val']:.5f}, "

@@ -16,10 +16,10 @@ from pathlib import Path
 
 import numpy as np
 
-from crazyflock.control.expert import ExpertGains, expert_action
+from crazyflock.control.expert import ExpertGains
 from crazyflock.errors import UserError
 from crazyflock.observe import neighbours, observe
-from crazyflock.world import World
+from crazyflock.rollout import rollout
 
 FORMAT = "crazyflock-dataset/1"
 
@@ -123,43 +123,31 @@ class Dataset:
 
 
 def collect(scenario, batch: int, seed: int, policy=None, beta: float = 1.0,
-            kick: float = 0.0, kick_every: int = 100, progress=None,
+            kick: float = 0.0, kick_every: int = 100, progress: bool = False,
             gains: ExpertGains = ExpertGains()) -> Dataset:
     """Fly `batch` episodes of `scenario` from seeded initial states and label every visited
-    state with the expert. policy=None (or beta=1): the expert flies; otherwise the mixture
-    u = beta u* + (1 - beta) policy(...). Collided episodes stop being recorded (alive mask).
+    state with the expert (`crazyflock.rollout.rollout`, the loop evaluation flies too).
+    policy=None (or beta=1): the expert flies; otherwise the mixture u = beta u* + (1 - beta)
+    policy(...). Collided episodes stop being recorded (alive mask; nothing is recorded after
+    the last episode has collided).
 
     kick > 0: every `kick_every` ticks each robot's velocity gets a seeded random kick
     ~ N(0, kick^2) per axis (a gust). The expert's recoveries from such disturbances are the
     states a learner drifts into and the expert data otherwise lacks (as DART, Laskey et al.
     2017); labels stay the clean expert action."""
-    world = World(scenario, batch, seed)
-    kicks = np.random.default_rng([seed, 7])
-    obstacles, rc = world.obstacles, scenario.rc
-    T, N = scenario.steps, scenario.n
+    rc, T, N = scenario.rc, scenario.steps, scenario.n
     X = np.zeros((batch, T, N, 18), np.float32)
     adj = np.zeros((batch, T, N, N), bool)
     U = np.zeros((batch, T, N, 2), np.float32)
     alive = np.zeros((batch, T), bool)
-    use_policy = policy is not None and beta < 1.0
-    if use_policy:
-        policy.reset(scenario, batch, seed)
-    for t in range(T):
-        if kick > 0 and t > 0 and t % kick_every == 0:
-            live = world.alive[:, None, None]
-            world.v = np.where(live, world.v + kicks.normal(0.0, kick, world.v.shape), world.v)
-        p_r, v_r = world.leader()
-        X[:, t] = observe(world.p, world.v, p_r, v_r, obstacles, rc)
+
+    def record(t, world, p_r, v_r, u, u_e, live):
+        X[:, t] = observe(world.p, world.v, p_r, v_r, world.obstacles, rc)
         adj[:, t] = neighbours(world.p, rc)
-        ue = expert_action(world.p, world.v, p_r, v_r, obstacles, rc, gains, umax=scenario.umax)
-        U[:, t] = ue
+        U[:, t] = u_e
         alive[:, t] = world.alive
-        if use_policy:
-            u = beta * ue + (1.0 - beta) * policy(world.p, world.v, p_r, v_r, obstacles)
-        else:
-            u = ue
-        world.step(u)
-        if progress is not None:
-            progress.update(1)
+
+    rollout(scenario, batch, seed, policy, beta=beta if policy is not None else 1.0, gains=gains,
+            kick=kick, kick_every=kick_every, on_tick=record, progress=progress, desc="collect")
     return Dataset(X, adj, U, alive, np.zeros(batch, np.int64), np.full(batch, float(beta)),
                    scenario_record(scenario), expert_record(gains))
