@@ -272,6 +272,27 @@ def test_define_and_start_result_codes(flight):
     assert np.allclose(flight.truth()["pos"], (0.0, 0.0, 0.5), atol=0.02)
 
 
+def test_hl_blocked_while_the_supervisor_cannot_fly(flight):
+    """stabilizer.c: HL commands answer EBUSY until armed; disarming stops the running plan, so
+    arming again does not resume it."""
+    hl = flight.hl
+    assert flight.status(7, lambda: hl.takeoff(0.3, 1.0)) == errno.EBUSY
+    assert flight.status(11, lambda: hl.spiral(1.0, 0.5, 0.5, 0.0, 2.0)) == errno.EBUSY
+    assert flight.status(3, lambda: hl.stop()) == 0
+    run(flight.radio, 1.0)
+    assert flight.truth()["pos"][2] == 0.0 and not flight.truth()["motors_on"]
+    flight.cf.supervisor.send_arming_request(True)
+    assert flight.status(7, lambda: hl.takeoff(0.3, 1.0)) == 0
+    run(flight.radio, 1.5)
+    assert flight.truth()["pos"][2] == pytest.approx(0.3, abs=0.02)
+    flight.cf.supervisor.send_arming_request(False)
+    run(flight.radio, 1.0)
+    flight.cf.supervisor.send_arming_request(True)
+    run(flight.radio, 1.0)
+    s = flight.truth()
+    assert s["armed"] and not s["crashed"] and not s["motors_on"] and s["pos"][2] == 0.0
+
+
 # ------------------------------------------------------------------ spirals
 def test_spiral_forward_counter_clockwise_is_a_quarter_circle(flight):
     flight.hover_at(0.0, 0.0, 0.5)

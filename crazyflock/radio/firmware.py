@@ -513,6 +513,8 @@ class Firmware:
         handler = _HL_COMMANDS.get(cmd)
         if handler is None:
             return errno.ENOEXEC
+        if cmd != 3 and not self.f.can_fly()[self.i]:   # blocked by the supervisor (not armed, ...)
+            return errno.EBUSY
         group = body[0]
         if group != 0 and not (group & self.group_mask):
             return 0

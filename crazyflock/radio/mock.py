@@ -608,8 +608,7 @@ class MockRadio:
         return bits
 
     def can_fly(self):
-        f = self.f
-        return f.armed & ~f.locked & ~f.crashed
+        return self.f.can_fly()
 
     def pm_state(self):
         low = np.array([d.fw.params[T.PARAM_INDEX["pm.lowVoltage"]] for d in self.drones])

@@ -251,6 +251,10 @@ class Fleet:
         self.use_hl, self.level = use_hl, level & ~use_hl
         return on, posxy, posz, att, p_ref, v_ref, a_ff, yawabs, yaw_ref, yawrate_ref, level
 
+    def can_fly(self):
+        """supervisorCanFly: armed, neither locked nor crashed."""
+        return self.armed & ~self.locked & ~self.crashed
+
     def step(self, t, dt, substeps=None):
         """Advance to time t by dt seconds. Substeps of at most 6 ms, so a late tick (a starved
         host) still integrates the whole wall-clock interval stably: the drones stay real time."""
@@ -258,6 +262,12 @@ class Fleet:
             substeps = max(2, int(math.ceil(dt / 0.006)))
         if self.n == 0:
             return
+        # stabilizer.c blocks the HL commander while the supervisor says it cannot fly: a running
+        # plan stops (re-arming does not resume it)
+        blocked = ~self.can_fly() & ((self.hl_state == HL_FLYING) | (self.hl_state == HL_LANDING))
+        if blocked.any():
+            self.hl_state[blocked] = HL_STOPPED
+            self.hl_fresh[blocked] = False
         (on, posxy, posz, att, p_ref, v_ref, a_ff,
          yawabs, yaw_ref, yawrate_ref, level) = self.commander(t)
         if np.any(t > self.estop_wdt):
