@@ -252,22 +252,47 @@ def test_hl_takeoff_go_to_land(radio):
         assert not s["crashed"] and not s["locked"]
 
 
-def test_velocity_world_setpoints_at_100hz(radio):
-    (u,) = start(radio)
-    with SyncCrazyflie(u) as scf:
-        cf = scf.cf
-        arm(cf)
-        takeoff_by_velocity(cf, 0.4)
-        assert radio.true_state(u)["pos"][2] == pytest.approx(0.4 + 0.1, abs=0.12)
-        stream(cf, 1.0, lambda c: c.commander.send_velocity_world_setpoint(0.5, -0.2, 0, 0))
-        x0 = radio.true_state(u)["pos"]
-        stream(cf, 0.5, lambda c: c.commander.send_velocity_world_setpoint(0.5, -0.2, 0, 0))
-        s = radio.true_state(u)
-        assert s["vel"][:2] == pytest.approx((0.5, -0.2), abs=0.05)
-        assert (s["pos"][0] - x0[0]) == pytest.approx(0.25, abs=0.04)
-        # and the estimate the station logs agrees with the truth
-        est = log_block(scf, ["stateEstimate.vx", "stateEstimate.x"], 10, count=1)[0][1]
-        assert est["stateEstimate.vx"] == pytest.approx(0.5, abs=0.1)
+def test_velocity_world_setpoints_at_100hz():
+    """In lockstep (simulated time: one setpoint per 10 ms tick), so a loaded machine cannot
+    stretch the streaming against the flight model."""
+    r = MockRadio(seed=1, lockstep=True)
+    try:
+        (u,) = start(r)
+        with SyncCrazyflie(u) as scf:
+            cf = scf.cf
+            arm(cf)
+
+            def fly(seconds, vx, vy, vz):
+                for _ in range(round(seconds / r.tick_s)):
+                    cf.commander.send_velocity_world_setpoint(vx, vy, vz, 0)
+                    r.step()
+            fly(0.4 / 0.5 + 0.5, 0, 0, 0.5)               # takeoff_by_velocity's profile
+            fly(0.3, 0, 0, 0)
+            assert r.true_state(u)["pos"][2] == pytest.approx(0.4 + 0.1, abs=0.12)
+            fly(1.0, 0.5, -0.2, 0)
+            x0 = r.true_state(u)["pos"]
+            fly(0.5, 0.5, -0.2, 0)
+            s = r.true_state(u)
+            assert s["vel"][:2] == pytest.approx((0.5, -0.2), abs=0.05)
+            assert (s["pos"][0] - x0[0]) == pytest.approx(0.25, abs=0.04)
+            # and the estimate the station logs agrees with the truth
+            got = []
+            lc = LogConfig("t", 10)
+            for n in ("stateEstimate.vx", "stateEstimate.x"):
+                lc.add_variable(n)
+            lc.data_received_cb.add_callback(lambda ts, d, _: got.append(d))
+            cf.log.add_config(lc)
+            lc.start()
+            for _ in range(200):                          # at most 2 s of simulated time
+                cf.commander.send_velocity_world_setpoint(0.5, -0.2, 0, 0)
+                r.step()
+                r.wait_quiet()                            # cflib has handled what this tick sent
+                if got:
+                    break
+            assert got, "no log packet in 2 s of simulated time"
+            assert got[0]["stateEstimate.vx"] == pytest.approx(0.5, abs=0.1)
+    finally:
+        r.close()
 
 
 def test_watchdog_levels_then_stops_and_locks(radio):
