@@ -1,6 +1,6 @@
 # A 20-drone flight for the mock radio only (simulation_only: refuses to fly without --dry-run).
 # The policy frame is the world frame (scale 1), like the training scenario: leader at 1 m/s
-# through two posts. Four Crazyradios (radio://0..3, five drones each: ~600 packets/s per radio at 100 Hz).
+# through two posts. Four Crazyradios (radio://0..3, five drones each: ~550 packets/s per radio at 100 Hz).
 #   crazyflock fly flights/swarm20_sim.yaml --dry-run
 name: swarm20_sim
 description: 20 simulated drones, two obstacles, scale 1 (the training scenario's geometry)

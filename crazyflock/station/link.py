@@ -13,6 +13,7 @@ under one lock); the flight loop copies a snapshot each tick.
 
 from __future__ import annotations
 
+import operator
 import os
 import re
 import threading
@@ -24,6 +25,7 @@ import numpy as np
 
 STATE_VARS = ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z",
               "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"]      # 24 bytes: 1 block
+_STATE_ROW = operator.itemgetter(*STATE_VARS)
 STATUS_REQUIRED = ["pm.vbat", "kalman.varPX", "kalman.varPY"]
 STATUS_OPTIONAL = ["lighthouse.bsActive", "supervisor.info"]
 STATUS_PERIOD_MS = 100
@@ -70,10 +72,9 @@ class SwarmLink:
         self.scf = {u: factory.construct(u) for u in self.uris}
         n = self.n
         self._lock = threading.Lock()
-        self._pos = np.full((n, 3), np.nan)
-        self._vel = np.full((n, 3), np.nan)
+        self._pv = np.full((n, 6), np.nan)             # stateEstimate x y z vx vy vz, one row each
         self._t_rx = np.full(n, -np.inf)
-        self._fw_ts = np.full(n, -1, dtype=np.int64)
+        self._fw_ts = [-1] * n                         # last state packet's firmware timestamp
         self._vbat = np.full(n, np.nan)
         self._var = np.full(n, np.nan)
         self._bs = np.full(n, -1, dtype=np.int64)
@@ -142,6 +143,7 @@ class SwarmLink:
             self.opened[i] = True
             while not scf.is_params_updated():
                 time.sleep(0.01)
+            cf.link_statistics.latency.stop()   # see radio_budget: cflib's ping, unused here
 
         errors = self.parallel(one, timeout=timeout)
         self.packets_sent[:] = 0
@@ -212,12 +214,11 @@ class SwarmLink:
 
     def _on_state(self, i, ts, d, period):
         now = self._now()
+        row = _STATE_ROW(d)     # this callback runs 100 times a second per drone: one row write
         with self._lock:
-            self._pos[i] = (d["stateEstimate.x"], d["stateEstimate.y"], d["stateEstimate.z"])
-            self._vel[i] = (d["stateEstimate.vx"], d["stateEstimate.vy"], d["stateEstimate.vz"])
+            self._pv[i] = row
             self._t_rx[i] = now
-            last = self._fw_ts[i]
-            self._fw_ts[i] = ts
+            last, self._fw_ts[i] = self._fw_ts[i], ts
         self.state_packets[i] += 1
         if last >= 0 and ts > last:
             self.state_missed[i] += max(0, int(round((ts - last) / period)) - 1)
@@ -234,8 +235,9 @@ class SwarmLink:
     def snapshot(self) -> Snapshot:
         now = self._now()
         with self._lock:
-            return Snapshot(self._pos.copy(), self._vel.copy(), now - self._t_rx, self._vbat.copy(),
-                            self._var.copy(), self._bs.copy(), self._lq.copy(), self._lost.copy())
+            return Snapshot(self._pv[:, :3].copy(), self._pv[:, 3:].copy(), now - self._t_rx,
+                            self._vbat.copy(), self._var.copy(), self._bs.copy(), self._lq.copy(),
+                            self._lost.copy())
 
     def supervisor_bits(self, i: int, tries: int = 5) -> int:
         """The supervisor state bitfield: asked over the supervisor port (CRTP protocol >= 12),
@@ -270,13 +272,14 @@ class SwarmLink:
 def radio_budget(uris: list[str], rate_hz: float) -> list[dict]:
     """Radio transactions per second per Crazyradio dongle.
 
-    Each uplink packet (setpoint, ping) is one radio transaction whose ACK can carry one downlink
-    packet (log data, ping answer); the driver sends empty polls when it has nothing to send. So a
-    drone costs max(uplink, downlink) transactions per second: setpoints at the control rate plus
-    cflib's 10 Hz latency ping up; the state block at the control rate, the 10 Hz status block and
-    the ping answers down.
+    Each uplink packet (setpoint) is one radio transaction whose ACK can carry one downlink packet
+    (log data); the driver sends empty polls when it has nothing to send. So a drone costs
+    max(uplink, downlink) transactions per second: setpoints at the control rate up; the state block
+    at the control rate and the 10 Hz status block down. cflib's 10 Hz latency ping is stopped once
+    a link is open (`open`): the station does not use the latency, and each ping is a transaction
+    each way and, in cflib, a thread wake-up and a percentile per answer.
     """
-    per_drone = max(rate_hz + 10.0, rate_hz + 1000.0 / STATUS_PERIOD_MS + 10.0)
+    per_drone = max(rate_hz, rate_hz + 1000.0 / STATUS_PERIOD_MS)
     radios: dict[str, dict] = {}
     for u in uris:
         m = RADIO_URI.match(u)
