@@ -187,9 +187,12 @@ def study_claims(res, sizes) -> list[str]:
     out = []
     c = {n: res[("stgnn_l3", n)]["C"] for n in sizes if n <= 50 and ("stgnn_l3", n) in res}
     every = all(v[0] == 1.0 and v[1] == 0.0 for v in c.values())
+    absent = [n for n in (20, 30, 40, 50) if n not in c]
+    holds = ("holds" if not absent else "holds at the sizes evaluated (N = "
+             + ", ".join(map(str, absent)) + " not in the study)")
     out.append("- STGNN L=3 C = 1.00 at N = 20..50 (every seed): "
                + (", ".join(f"N={n}: {_pm(v, 2)}" for n, v in c.items())
-                  + (" -- holds." if every else " -- does NOT hold.") if c
+                  + (f" -- {holds}." if every else " -- does NOT hold.") if c
                   else "not computable (no STGNN L=3 cells)."))
     mae = {m: res.get((m, 20), {}).get("MAE", (None, None, 0)) for m in MODELS}
     k = {m: res.get((m, 20), {}).get("seeds") for m in MODELS}
