@@ -418,33 +418,43 @@ def test_fault_link_drop_reports_connection_lost(radio, toc_cache):
     cf.close_link()
 
 
-def test_fault_downlink_loss_drops_log_packets(radio, toc_cache):
-    """Loss is measured against the packets' own firmware timestamps (one per 10 ms period), so
-    a loaded machine that stretches the wall-clock window cannot pass for fewer losses."""
-    radio.add_drone(uri(1), position=(0, 0, 0), faults=FaultConfig(downlink_loss=0.3))
-    radio.add_drone(uri(2), position=(1, 0, 0))
-    radio.install()
-    received = {}
-    for u in (uri(1), uri(2)):
-        with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:
-            lc = LogConfig("v", 10)
-            lc.add_variable("pm.vbat", "float")
-            stamps = []
-            lc.data_received_cb.add_callback(lambda ts, d, lc, s=stamps: s.append(ts))
-            scf.cf.log.add_config(lc)
-            lc.start()                     # create/start may need resends: wait for the stream
-            deadline = time.time() + 3.0
-            while not stamps and time.time() < deadline:
-                time.sleep(0.01)
-            assert stamps, f"{u}: no log packet within 3 s of lc.start()"
-            time.sleep(2.0)
-            lc.stop()
-        periods = (stamps[-1] - stamps[0]) // 10 + 1          # packets the firmware sent
-        assert periods >= 150, f"{u}: only {periods} log periods in 2 s"
-        received[u] = len(stamps) / periods
-    assert received[uri(2)] >= 0.95
-    # 0.7 expected; +-0.15 is > 4 standard deviations of a binomial over >= 150 packets
-    assert 0.55 < received[uri(1)] / received[uri(2)] < 0.85
+def test_fault_downlink_loss_drops_log_packets(toc_cache):
+    """Loss is measured against the packets' own firmware timestamps (one per 10 ms period), in
+    lockstep (simulated time, 300 ticks): a loaded machine once starved the wall-clock simulation
+    of log periods (the lossless drone got 82 % of them) and cannot now."""
+    r = MockRadio(seed=1, lockstep=True)
+    try:
+        r.add_drone(uri(1), position=(0, 0, 0), faults=FaultConfig(downlink_loss=0.3))
+        r.add_drone(uri(2), position=(1, 0, 0))
+        r.install()
+        received = {}
+        for u in (uri(1), uri(2)):
+            with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:
+                lc = LogConfig("v", 10)
+                lc.add_variable("pm.vbat", "float")
+                stamps = []
+                lc.data_received_cb.add_callback(lambda ts, d, lc, s=stamps: s.append(ts))
+                scf.cf.log.add_config(lc)
+                lc.start()
+                for _ in range(500):       # create/start may need cflib's resends (a wall-clock
+                    r.step()               # timer): tick slowly until the stream is there
+                    r.wait_quiet()
+                    if stamps:
+                        break
+                    time.sleep(0.01)
+                assert stamps, f"{u}: no log packet within 500 ticks of lc.start()"
+                for _ in range(300):       # counted from the first packet's own timestamp
+                    r.step()
+                    r.wait_quiet()
+                lc.stop()
+            periods = (stamps[-1] - stamps[0]) // 10 + 1          # packets the firmware sent
+            assert periods >= 150, f"{u}: only {periods} log periods"
+            received[u] = len(stamps) / periods
+        assert received[uri(2)] >= 0.95
+        # 0.7 expected; +-0.15 is > 4 standard deviations of a binomial over >= 150 packets
+        assert 0.55 < received[uri(1)] / received[uri(2)] < 0.85
+    finally:
+        r.close()
 
 
 @pytest.mark.parametrize("seed", range(3))          # each of 0..5 hung before the fix
