@@ -88,7 +88,8 @@ class Firmware:
         self.group_mask = 0
         self.address = address
         self.mem_service = None     # memory handlers, built on first use of port 4
-        self.trajectories: list[tuple[int, int, int] | None] = [None] * N_TRAJECTORIES
+        # define_trajectory's (location, type, offset, n_pieces) by trajectory id
+        self.trajectories: list[tuple[int, int, int, int] | None] = [None] * N_TRAJECTORIES
         self.thrust_unlocked = False
         self.setpoints = 0          # low-level setpoint packets received (for benchmarks)
 
