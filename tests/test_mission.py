@@ -293,7 +293,7 @@ class _StuckViz:
         self.release = threading.Event()
         self.events = []
 
-    def static_scene(self, *a):
+    def flight_scene(self, flight, t):
         pass
 
     def tick(self, *a, **kw):
@@ -309,7 +309,7 @@ class _StuckViz:
 def test_recorder_viz_hand_off_drops_frames_instead_of_blocking(tmp_path):
     viz = _StuckViz()
     rec = Recorder(tmp_path, _FakeClock(), out=lambda s: None, viz=viz)
-    rec.start_viz((-1, -1, 0), (1, 1, 1), np.zeros((0, 3)), 1.0)
+    rec.start_viz(None)
     sent = [rec.viz_call("tick", 0.0, k) for k in range(50)]      # returns at once
     rec.event("something happened")
     assert sent.count(True) <= 9 and rec.viz_dropped >= 41

@@ -101,8 +101,7 @@ class FlightRunner:
             "took_off": False, "reason": None, "collisions": 0, "dmin": None, "tick_p50_ms": None,
             "tick_p99_ms": None, "missed_deadlines": 0, "packets_sent": 0, "packets_lost": 0,
             "metrics": {}, "command_errors": []})
-        self.rec.start_viz(self.spec.arena.min, self.spec.arena.max, self.f.obstacles,
-                           self.spec.altitude_m + 0.2)
+        self.rec.start_viz(self.f)
         try:
             code = self._run()
         except Abort as exc:
@@ -252,7 +251,7 @@ class FlightRunner:
         self._viz_every = max(1, int(round(spec.control.rate_hz / spec.control.viz_hz)))
         self.summary["took_off"] = True
         self._apply(m.start(clock.now()), None)
-        self.rec.write_summary()
+        self._phase_changed()
         old_switch = sys.getswitchinterval()
         sys.setswitchinterval(0.0005)   # cflib's threads and the viz worker yield the GIL fast
         try:
@@ -273,6 +272,11 @@ class FlightRunner:
             sys.setswitchinterval(old_switch)
             self._disarm()
         return self._finish()
+
+    def _phase_changed(self) -> None:
+        """summary.json as it stands, and the phase to the viz."""
+        self.rec.write_summary()
+        self.rec.viz_call("phase", self.rec.t(), self.mission.phase, frame=False)
 
     def _wait_tick(self, next_t: float, dt: float) -> float:
         """Sleep (on the clock) until this tick's deadline; a whole period late: resync."""
@@ -302,7 +306,7 @@ class FlightRunner:
             targets = m.watched
         self._apply(c, sp, targets)
         if m.phase != phase:
-            self.rec.write_summary()
+            self._phase_changed()
         if c.done:
             return
         if airborne:

@@ -92,10 +92,11 @@ class Recorder:
         self.missed += missed
 
     # ------------------------------------------------------------------ viz hand-off
-    def start_viz(self, arena_min, arena_max, obstacles, z_top: float) -> None:
+    def start_viz(self, flight) -> None:
+        """The flight's scene (viz.flight_scene), then the worker that draws the rest."""
         if self.viz is None:
             return
-        self.viz.static_scene(arena_min, arena_max, obstacles, z_top)
+        self.viz.flight_scene(flight, self.t())
         self._viz_q = queue.Queue()
         self._viz_thread = threading.Thread(target=self._viz_loop, daemon=True, name="viz")
         self._viz_thread.start()
