@@ -30,27 +30,18 @@ TOL = 0.05           # m: the issue's "within 5 cm of the polynomial"
 
 
 def make_radio(seed):
-    """Lockstep where the mock has it (time advances only in step()), else the real-time mock."""
-    try:
-        return MockRadio(seed=seed, lockstep=True)
-    except TypeError:
-        return MockRadio(seed=seed)
+    """A lockstep mock: simulated time advances only in step(), so no flight waits on the wall
+    clock."""
+    return MockRadio(seed=seed, lockstep=True)
 
 
 def run(radio, seconds, every=None):
     """Advance simulated time by `seconds`, calling every() after each tick."""
-    if getattr(radio, "lockstep", False):
-        end = radio.now() + seconds - 1e-9
-        while radio.now() < end:
-            radio.step()
-            if every is not None:
-                every()
-    else:
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            time.sleep(0.01)
-            if every is not None:
-                every()
+    end = radio.now() + seconds - 1e-9
+    while radio.now() < end:
+        radio.step()
+        if every is not None:
+            every()
 
 
 class Flight:
@@ -366,10 +357,10 @@ def test_kalman_initial_position_honoured_on_reset(flight):
                         ("initialYaw", math.pi / 2), ("resetEstimation", 1)):
         set_param(cf, "kalman", name, value)
     first = log_once(flight, ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.yaw"])
-    # the drone stands at the origin, yaw 0; the first sample (10-20 ms after the reset in
-    # lockstep, later in real time) still holds a good part of the initial offset
-    x, y, z, yaw = (first[f"stateEstimate.{a}"] for a in ("x", "y", "z", "yaw"))
-    assert 0.3 < x <= 1.0 and 0.6 < y <= 2.0 and 0.075 < z <= 0.25 and 27.0 < yaw <= 90.0
+    # the drone stands at the origin, yaw 0; the first sample (10-20 ms after the reset) still
+    # holds most of the initial offset
+    xyz_yaw = [first[f"stateEstimate.{a}"] for a in ("x", "y", "z", "yaw")]
+    assert xyz_yaw == pytest.approx((1.0, 2.0, 0.25, 90.0), rel=0.25)
     run(flight.radio, 1.5)
     s = flight.truth()
     assert s["est_pos"] == pytest.approx(s["pos"], abs=0.01)
