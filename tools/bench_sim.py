@@ -12,7 +12,9 @@ N = 20 (B = 256) on 2 cores, >= 100x the plain loop.
 Learned policies: `crazyflock.evaluate.run_trials` of a model folder (`--model`, default
 models/stgnn_l3) and of its .onnx export at N = 20 / 50 / 100 (--trials episodes as one batch,
 --steps ticks, seed 0), robot-steps/s as `crazyflock sim` reports it (robots x ticks of running
-episodes per second of stepping). Each cell runs in its own process. `--before REV` runs every
+episodes per second of stepping) and per CPU second of the cell's process (one thread: on a
+shared machine the steadier figure); the best of --repeat runs. Each cell runs in its own
+process. `--before REV` runs every
 cell a second time on the code of git revision REV (`git archive REV`, imported instead of this
 checkout), interleaved cell by cell so that both see the same machine load, and prints the
 ratio: the before / after figure of a change, reproducible from its commit.
@@ -60,16 +62,30 @@ def policy_cell(spec: str, n: int, trials: int, steps: int) -> dict:
     from crazyflock.evaluate import make_controller, run_trials
     from crazyflock.world import training_scenario
 
+    try:
+        import torch
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
     kw = {}
     if not spec.endswith(".onnx") and "backend" in inspect.signature(make_controller).parameters:
         kw["backend"] = "auto"                     # the default; older code has no backends
     ctrl = make_controller(spec, **kw)
     scenario = training_scenario(n, steps)
     run_trials(training_scenario(n, 3), ctrl, trials, 1, progress=False)   # warm-up, untimed
+    cpu = time.process_time()
     res = run_trials(scenario, ctrl, trials, 0, progress=False)
+    cpu = time.process_time() - cpu
     s = res.summary()
-    return dict(rate=s["robot_steps_per_s"], wall=res.wall_s, completion=s["completion_rate"],
+    return dict(rate=s["robot_steps_per_s"], cpu_rate=res.robot_steps / cpu,
+                completion=s["completion_rate"],
                 backend=res.extra.get("backend", "ort" if spec.endswith(".onnx") else "torch"))
+
+
+def best_of(runs: list[dict]) -> dict:
+    """The fastest of repeated runs (a shared machine only ever slows a run down)."""
+    return dict(runs[0], rate=max(r["rate"] for r in runs),
+                cpu_rate=max(r["cpu_rate"] for r in runs))
 
 
 def run_cell(spec, n, trials, steps, code: Path | None) -> dict:
@@ -99,21 +115,30 @@ def bench_policies(args) -> None:
     folder = Path(args.model)
     specs = [str(folder), str(folder.with_suffix(".onnx"))]
     print(f"learned policies: {args.trials} trials x {args.steps} ticks per cell, seed 0, "
-          f"1 thread, load average {os.getloadavg()[0]:.2f} at start")
+          f"1 thread, best of {args.repeat} runs per cell, load average "
+          f"{os.getloadavg()[0]:.2f} at start")
+    print("robot-steps/s: per second of stepping (wall, as crazyflock sim) and per CPU second "
+          "of the process (robust to other processes' load)")
     with tempfile.TemporaryDirectory() as tmp:
         before = checkout(args.before, Path(tmp)) if args.before else None
-        head = f"{'policy':<28}{'N':>4}{'robot-steps/s':>15}{'C':>6}  backend"
-        print(head + (f"{'before ' + args.before[:10]:>22}{'C':>6}  backend  ratio"
+        head = f"{'policy':<18}{'N':>4}{'wall':>10}{'cpu':>10}{'C':>6}  {'backend':<8}"
+        print(head + (f"{'before':>10}{'cpu':>10}{'C':>6}  {'backend':<8}{'wall':>7}{'cpu':>7}"
                       if before else ""))
         for n in SIZES:
             for spec in specs:
-                old = run_cell(spec, n, args.trials, args.steps, before) if before else None
-                new = run_cell(spec, n, args.trials, args.steps, None)
-                line = (f"{Path(spec).name:<28}{n:>4}{new['rate']:>15.3g}{new['completion']:>6.2f}"
-                        f"  {new['backend']:<7}")
-                if old:
-                    line += (f"{old['rate']:>22.3g}{old['completion']:>6.2f}  {old['backend']:<7}"
-                             f"  {new['rate'] / old['rate']:.2f}x")
+                olds, news = [], []
+                for _ in range(args.repeat):              # alternate: both see the same load
+                    if before:
+                        olds.append(run_cell(spec, n, args.trials, args.steps, before))
+                    news.append(run_cell(spec, n, args.trials, args.steps, None))
+                new = best_of(news)
+                line = (f"{Path(spec).name:<18}{n:>4}{new['rate']:>10.3g}{new['cpu_rate']:>10.3g}"
+                        f"{new['completion']:>6.2f}  {new['backend']:<8}")
+                if before:
+                    old = best_of(olds)
+                    line += (f"{old['rate']:>10.3g}{old['cpu_rate']:>10.3g}"
+                             f"{old['completion']:>6.2f}  {old['backend']:<8}"
+                             f"{new['rate'] / old['rate']:>6.2f}x{new['cpu_rate'] / old['cpu_rate']:>6.2f}x")
                 print(line, flush=True)
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
@@ -157,6 +182,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=20)
     ap.add_argument("--steps", type=int, default=None, help="ticks per episode (default 600; "
                     "--quick 200)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per cell, the best kept")
     ap.add_argument("--before", default=None, metavar="REV",
                     help="also run every policy cell on the code of this git revision")
     args = ap.parse_args()
