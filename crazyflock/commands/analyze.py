@@ -1,12 +1,10 @@
 """`crazyflock analyze LOGDIR [--plot F.png] [--rrd F.rrd] [--json]`: one flight log, after the fact.
 
 Reads LOGDIR/ticks.csv, summary.json and flight.yaml (what `crazyflock fly` writes) and prints
-the paper's metrics (C, MAE, V, tau, Dmin; crazyflock.metrics) per policy phase. MAE compares
-the policy's logged u with the centralized expert (crazyflock.control.expert) evaluated here,
-offline, on the logged states: the expert need not run in the real-time loop. The leader comes
-from the log's leader_* columns, or, in logs without them, is rebuilt from flight.yaml's
-trajectory and the phase column (the loop's own rule: it starts with the flock phase and stops
-where it is when the flock phase ends).
+the paper's metrics (C, MAE, V, tau, Dmin) per policy phase, by crazyflock.flight_metrics (the
+code the station's summary.json uses after a flight): MAE compares the policy's logged u with
+the centralized expert evaluated offline on the logged states, so the expert never runs in the
+real-time loop.
 
 --plot draws the flight with matplotlib (top-down trajectories of drones and leader, obstacles,
 geofence, start spots; horizontal speed, nearest-neighbour distance and altitude over time with
@@ -17,20 +15,21 @@ on stderr, exit 2.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from crazyflock.errors import UserError
-
-POLICY_PHASES = ("flock", "hover", "settle")
-NUMERIC = ["t", "tick", "active", "x", "y", "z", "vx", "vy", "vz", "sp_vx", "sp_vy", "sp_vz",
-           "u_x", "u_y", "link_quality", "vbat"]
-LEADER = ["leader_x", "leader_y", "leader_vx", "leader_vy"]
+from crazyflock.flight_metrics import (  # noqa: F401 -- the log reader and metrics live there
+    POLICY_PHASES,
+    FlightLogData,
+    lost_obstacles,
+    phase_metrics,
+    read_ticks,
+    rebuild_leader,
+)
 
 
 def add_arguments(parser):
@@ -40,27 +39,6 @@ def add_arguments(parser):
     parser.add_argument("--rrd", metavar="F.rrd", default=None,
                         help="replay the log into this .rrd, with the viewer's flight layout")
     parser.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-
-
-@dataclass
-class FlightLogData:
-    """A flight log as arrays: T ticks x N drones (world frame), phases, events, the flight."""
-    dir: Path
-    flight: object              # crazyflock.station.config.Flight (no model, no params loaded)
-    summary: dict
-    t: np.ndarray               # (T,)
-    tick: np.ndarray            # (T,)
-    phase: np.ndarray           # (T,) str
-    active: np.ndarray          # (T, N) bool
-    pos: np.ndarray             # (T, N, 3)
-    vel: np.ndarray             # (T, N, 3)
-    sp_vel: np.ndarray          # (T, N, 3)
-    u: np.ndarray               # (T, N, 2) policy frame
-    lq: np.ndarray              # (T, N)
-    vbat: np.ndarray            # (T, N)
-    leader: np.ndarray          # (T, 4) world p_r, v_r; nan outside the policy phases
-    leader_source: str
-    dropped_partial: bool       # a last, incomplete tick was left out
 
 
 def run(args) -> int:
@@ -98,39 +76,9 @@ def load_log(d: Path) -> FlightLogData:
         raise UserError(f"{d}: no such flight log folder")
     flight = _load_flight(d / "flight.yaml")
     summary = _load_summary(d / "summary.json")
-    header, rows, partial = _read_rows(d / "ticks.csv")
-    missing = [c for c in ["phase", "drone", *NUMERIC] if c not in header]
-    if missing:
-        raise UserError(f"{d / 'ticks.csv'}: missing column(s) {', '.join(missing)}")
-    n = flight.n
-    if len(rows) % n:                  # the flight stopped mid-tick: leave that tick out
-        rows, partial = rows[:len(rows) - len(rows) % n], True
-    if not rows:
-        raise UserError(f"{d / 'ticks.csv'}: no whole tick of {n} drones (flight.yaml)")
-    col = {c: i for i, c in enumerate(header)}
-    drones = np.array([r[col["drone"]] for r in rows]).reshape(-1, n)
-    bad = np.flatnonzero((drones != np.array(flight.labels)).any(1))
-    if len(bad):
-        raise UserError(f"{d / 'ticks.csv'}: line {2 + bad[0] * n}: expected one row per drone in "
-                        f"the order {', '.join(flight.labels)} (flight.yaml)")
-    num = {c: _numbers(rows, col[c], c, d / "ticks.csv", 1).reshape(-1, n) for c in NUMERIC}
-    phase = np.array([r[col["phase"]] for r in rows[::n]])
-    leader, source = _leader(rows[::n], col, n, d / "ticks.csv", flight, num["t"][:, 0], phase)
-    xyz = lambda a, b, c: np.stack([num[a], num[b], num[c]], -1)  # noqa: E731
-    return FlightLogData(d, flight, summary, num["t"][:, 0], num["tick"][:, 0].astype(int), phase,
-                         num["active"] > 0.5, xyz("x", "y", "z"), xyz("vx", "vy", "vz"),
-                         xyz("sp_vx", "sp_vy", "sp_vz"), np.stack([num["u_x"], num["u_y"]], -1),
-                         num["link_quality"], num["vbat"], leader, source, partial)
-
-
-def _leader(tick_rows, col, n: int, path: Path, flight, t, phase) -> tuple[np.ndarray, str]:
-    """(T, 4) world leader and where it came from: the log's leader_* columns, or rebuilt."""
-    if all(c in col for c in LEADER):
-        leader = np.stack([_numbers(tick_rows, col[c], c, path, n) for c in LEADER], 1)
-        if np.isfinite(leader[np.isin(phase, POLICY_PHASES)]).all():
-            return leader, "the log's leader_* columns"
-    return (rebuild_leader(flight, t, phase), "rebuilt from flight.yaml's leader path and the phases "
-            "(the log has no leader columns, or empty ones)")
+    log = read_ticks(d / "ticks.csv", flight)
+    log.summary = summary
+    return log
 
 
 def _load_flight(path: Path):
@@ -164,117 +112,7 @@ def _load_summary(path: Path) -> dict:
     return data
 
 
-def _read_rows(path: Path) -> tuple[list[str], list[list[str]], bool]:
-    """Header and rows; a short last row (the flight stopped mid-write) is left out."""
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-    except FileNotFoundError:
-        raise UserError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise UserError(f"{path}: cannot read ({exc.__class__.__name__}: {exc})") from None
-    if not rows:
-        raise UserError(f"{path}: empty (no header)")
-    header, body = rows[0], rows[1:]
-    partial = bool(body) and len(body[-1]) < len(header)
-    if partial:
-        body = body[:-1]
-    for k, r in enumerate(body):
-        if len(r) != len(header):
-            raise UserError(f"{path}: line {k + 2}: {len(r)} fields, the header has {len(header)}")
-    if not body:
-        raise UserError(f"{path}: no ticks (the flight never reached its tick loop)")
-    return header, body, partial
-
-
-def _numbers(rows, j: int, name: str, path: Path, step: int) -> np.ndarray:
-    """Column j as floats ('' -> nan); `rows` is every `step`-th data row of the file."""
-    out = np.empty(len(rows))
-    for k, r in enumerate(rows):
-        try:
-            out[k] = float(r[j]) if r[j] != "" else np.nan
-        except ValueError:
-            raise UserError(f"{path}:{2 + k * step}: column {name}: {r[j]!r} is not a "
-                            "number") from None
-    return out
-
-
-def rebuild_leader(flight, t, phase) -> np.ndarray:
-    """(T, 4) world leader p, v as the flight loop computes it: on its path from the first flock
-    tick, then held where it is through hover / settle; nan outside the policy phases."""
-    out = np.full((len(t), 4), np.nan)
-    flock = np.flatnonzero(phase == "flock")
-    if not len(flock):
-        return out
-    t0, hold = t[flock[0]], None
-    for k in range(len(t)):
-        if phase[k] == "flock":
-            p, v = flight.leader.state(t[k] - t0)
-            hold = None
-        elif phase[k] in POLICY_PHASES:
-            if hold is None:
-                hold = flight.leader.state(t[k] - t0)[0]
-            p, v = hold, np.zeros(2)
-        else:
-            continue
-        out[k] = [*p, *v]
-    return out
-
-
 # ---------------------------------------------------------------------- metrics
-def lost_obstacles(log: FlightLogData, k: int) -> np.ndarray:
-    """World [x, y, r] of the drones dropped by tick k: their position at the tick they dropped,
-    radius safety.min_separation_m (the flight loop's rule)."""
-    out = []
-    first = log.active[0]
-    for i in np.flatnonzero(~log.active[k]):
-        if not first[i]:
-            continue
-        drop = int(np.argmax(~log.active[:, i]))
-        p = log.pos[drop, i]
-        if np.isfinite(p).all():
-            out.append([p[0], p[1], log.flight.spec.safety.min_separation_m])
-    return np.array(out).reshape(-1, 3)
-
-
-def phase_metrics(log: FlightLogData) -> dict:
-    """{phase: {ticks, duration_s, completion, mae, v, tau, dmin}} for each policy phase flown
-    and for all of them together ("policy"), in the policy frame like the paper."""
-    out = {}
-    groups = [(p, log.phase == p) for p in POLICY_PHASES if (log.phase == p).any()]
-    if len(groups) > 1:
-        groups.append(("policy", np.isin(log.phase, POLICY_PHASES)))
-    for name, mask in groups:
-        out[name] = _metrics_over(log, np.flatnonzero(mask))
-    return out
-
-
-def _metrics_over(log: FlightLogData, ticks: np.ndarray) -> dict:
-    from crazyflock.control.expert import expert_action
-    from crazyflock.metrics import FlockMetrics
-    from crazyflock.world.dynamics import clip_action
-    from crazyflock.world.scenario import Scenario
-
-    f, fm = log.flight, log.flight.frame
-    rc, umax = f.spec.comm.range, Scenario.umax
-    m = FlockMetrics(batch_shape=(), min_dist=f.spec.safety.collision_distance_m / fm.scale)
-    obst_p = fm.obstacles_to_policy(f.obstacles)
-    for k in ticks:
-        a = log.active[k] & np.isfinite(log.pos[k]).all(1)
-        if a.sum() < 1:
-            continue
-        pp, vp = fm.pos_to_policy(log.pos[k, a, :2]), fm.vec_to_policy(log.vel[k, a, :2])
-        prp, vrp = fm.pos_to_policy(log.leader[k, :2]), fm.vec_to_policy(log.leader[k, 2:])
-        lost = lost_obstacles(log, k)
-        obst = fm.obstacles_to_policy(np.vstack([f.obstacles, lost])) if len(lost) else obst_p
-        ue = expert_action(pp, vp, prp, vrp, obst, rc=rc, umax=umax, backend="numpy")
-        m.update(pp, vp, prp, vrp, u=clip_action(log.u[k, a], umax), u_expert=ue, obstacles=obst_p)
-    vals = m.episode_values()
-    dur = float(log.t[ticks[-1]] - log.t[ticks[0]]) if len(ticks) else 0.0
-    return {"ticks": int(len(ticks)), "duration_s": dur, "completion": bool(vals["completed"]),
-            **{k: _num(vals[k]) for k in ("mae", "v", "tau", "dmin")}}
-
-
 AIRBORNE_Z = 0.08      # m above its first logged height: a drone counts as in the air
 
 
@@ -336,7 +174,7 @@ def print_report(log: FlightLogData, table: dict) -> None:
               f"{_fmt(r['dmin'], 7, 3)}")
     loop = s.get("metrics") or {}
     if loop.get("mae") is not None:
-        print(f"  in the loop (summary.json, flock): C {int(bool(loop.get('completion')))} "
+        print(f"  summary.json (flock): C {int(bool(loop.get('completion')))} "
               f"MAE {loop['mae']:.3f} V {loop.get('v', float('nan')):.4f} "
               f"tau {loop.get('tau', float('nan')):.3f} Dmin {loop.get('dmin', float('nan')):.3f}")
     w, sf = world_figures(log), f.spec.safety

@@ -239,11 +239,8 @@ class FlightRunner:
 
     # ------------------------------------------------------------------ the tick loop
     def _fly(self) -> int:
-        from crazyflock.metrics import FlockMetrics
-
         f, spec, s = self.f, self.spec, self.spec.safety
         m, clock = self.mission, self.clock
-        self.metrics = FlockMetrics(batch_shape=(), min_dist=s.collision_distance_m / f.frame.scale)
         self.shaper = Shaper(self.n, f.dt, spec.control, s, f.frame, spec.arena.min, spec.arena.max,
                              spec.altitude_m)
         self._low_batt_since = np.full(self.n, np.inf)
@@ -328,11 +325,9 @@ class FlightRunner:
         self.rec.timing((time.perf_counter() - t_start) * 1000.0, int(clock.now() > deadline))
 
     def _policy_setpoints(self, snap, c, now):
-        """One batched policy call and its setpoints; a non-finite output lands everyone."""
-        from crazyflock.control.expert import expert_action
-        from crazyflock.world.dynamics import clip_action
-        from crazyflock.world.scenario import Scenario
-
+        """One batched policy call and its setpoints; a non-finite output lands everyone. (The
+        paper's metrics, MAE against the expert included, are computed after the flight from
+        ticks.csv: `_paper_metrics`.)"""
         f, m, fm = self.f, self.mission, self.f.frame
         active = m.active
         if c.reset_policy:
@@ -350,12 +345,6 @@ class FlightRunner:
             m.land_all(f"non-finite policy output for {', '.join(bad)}", "error", now, EXIT_SAFETY, c)
             c.fly = False
             return np.zeros((self.n, 2)), None
-        if m.phase == FLOCK:
-            # MAE on the applied (clipped) u, as `crazyflock sim` measures it
-            ue = expert_action(pp[active], vp[active], prp, vrp, obst_p, rc=self.spec.comm.range,
-                               umax=Scenario.umax)
-            self.metrics.update(pp[active], vp[active], prp, vrp, u=clip_action(u[active], Scenario.umax),
-                                u_expert=ue, obstacles=fm.obstacles_to_policy(f.obstacles))
         return u, self.shaper.step(u, snap.pos, snap.vel, active)
 
     def _apply(self, c, setpoints, targets=None) -> None:
@@ -406,13 +395,7 @@ class FlightRunner:
     def _summarize(self, completed, landed, reason, code) -> dict:
         link, rec, m = self.link, self.rec, self.mission
         tm = np.array(rec.tick_ms) if rec.tick_ms else np.array([np.nan])
-        try:
-            vals = self.metrics.episode_values()
-            paper = {k: (bool(v) if k == "completed" else float(v)) for k, v in vals.items()}
-            paper = {"completion": paper.pop("completed"), **paper}
-            paper["frame"] = "policy (collision distance and dmin scaled by 1/frame.scale)"
-        except Exception as exc:  # noqa: BLE001
-            paper = {"error": repr(exc)}
+        paper = self._paper_metrics()
         s = self.spec.safety
         lab = self.labels
         return {
@@ -442,6 +425,27 @@ class FlightRunner:
             "exit_code": code,
             "metrics": paper,
         }
+
+    def _paper_metrics(self) -> dict:
+        """C, MAE, V, tau, Dmin of the flock phase, computed once after the flight from the rows
+        of ticks.csv by the code of `crazyflock analyze` (crazyflock.flight_metrics), so the
+        expert never runs in the tick loop and summary.json agrees with analyze on the same log.
+        {} when no flock tick was logged."""
+        from crazyflock.flight_metrics import metrics_over, read_ticks
+
+        self.rec.log.maybe_flush(force=True)
+        try:
+            log = read_ticks(self.rec.log.dir / "ticks.csv", self.f)
+            flock = np.flatnonzero(log.phase == FLOCK)
+            if not len(flock):
+                return {}
+            paper = metrics_over(log, flock)
+        except Exception as exc:  # noqa: BLE001 -- a metrics bug must not lose the summary
+            return {"error": repr(exc)}
+        paper["phase"] = FLOCK
+        paper["source"] = "ticks.csv after the flight (the code of `crazyflock analyze`)"
+        paper["frame"] = "policy (collision distance and dmin scaled by 1/frame.scale)"
+        return paper
 
 
 def _msg(exc: BaseException) -> str:
