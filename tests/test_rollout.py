@@ -177,3 +177,18 @@ def test_sim_backend_flag(folder):
     r = _cli("sim", "--controller", "saber", "--backend", "ort", "--no-progress")
     assert r.returncode == 2 and "--backend applies to model folders only" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_bench_sim_policy_smoke():
+    """tools/bench_sim.py --policy runs a cell in a child process and prints its line."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    if not (root / "models" / "stgnn_l3.onnx").is_file():
+        pytest.skip("models/stgnn_l3.onnx not shipped")
+    r = subprocess.run([sys.executable, str(root / "tools" / "bench_sim.py"), "--policy", "--sizes",
+                        "6", "--trials", "1", "--steps", "5", "--repeat", "1", "--onnx-only"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    row = [line.split() for line in r.stdout.splitlines() if line.startswith("stgnn_l3.onnx")]
+    assert len(row) == 1 and row[0][1] == "6" and row[0][5] == "ort" and float(row[0][3]) > 0

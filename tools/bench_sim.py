@@ -113,7 +113,7 @@ def checkout(rev: str, where: Path) -> Path:
 
 def bench_policies(args) -> None:
     folder = Path(args.model)
-    specs = [str(folder), str(folder.with_suffix(".onnx"))]
+    specs = [str(folder), str(folder.with_suffix(".onnx"))][1 if args.onnx_only else 0:]
     print(f"learned policies: {args.trials} trials x {args.steps} ticks per cell, seed 0, "
           f"1 thread, best of {args.repeat} runs per cell, load average "
           f"{os.getloadavg()[0]:.2f} at start")
@@ -124,7 +124,7 @@ def bench_policies(args) -> None:
         head = f"{'policy':<18}{'N':>4}{'wall':>10}{'cpu':>10}{'C':>6}  {'backend':<8}"
         print(head + (f"{'before':>10}{'cpu':>10}{'C':>6}  {'backend':<8}{'wall':>7}{'cpu':>7}"
                       if before else ""))
-        for n in SIZES:
+        for n in args.sizes:
             for spec in specs:
                 olds, news = [], []
                 for _ in range(args.repeat):              # alternate: both see the same load
@@ -183,6 +183,8 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=None, help="ticks per episode (default 600; "
                     "--quick 200)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per cell, the best kept")
+    ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="swarm sizes N")
+    ap.add_argument("--onnx-only", action="store_true", help="only the .onnx export")
     ap.add_argument("--before", default=None, metavar="REV",
                     help="also run every policy cell on the code of this git revision")
     args = ap.parse_args()
