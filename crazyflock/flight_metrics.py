@@ -188,20 +188,34 @@ def metrics_over(log: FlightLogData, ticks: np.ndarray) -> dict:
     rc, umax = f.spec.comm.range, Scenario.umax
     m = FlockMetrics(batch_shape=(), min_dist=f.spec.safety.collision_distance_m / fm.scale)
     obst_p = fm.obstacles_to_policy(f.obstacles)
-    for k in ticks:
-        a = log.active[k] & np.isfinite(log.pos[k]).all(1)
+    ok = log.active & np.isfinite(log.pos).all(-1)
+    ticks = np.asarray(ticks, dtype=int)
+    for run in _runs_of_equal_rows(np.hstack([ok[ticks], log.active[ticks]])):   # the expert
+        # batched over runs of ticks with one set of drones (and of lost ones)
+        ks = ticks[run]
+        a = ok[ks[0]]
         if a.sum() < 1:
             continue
-        pp, vp = fm.pos_to_policy(log.pos[k, a, :2]), fm.vec_to_policy(log.vel[k, a, :2])
-        prp, vrp = fm.pos_to_policy(log.leader[k, :2]), fm.vec_to_policy(log.leader[k, 2:])
-        lost = lost_obstacles(log, k)
+        pp, vp = fm.pos_to_policy(log.pos[ks][:, a, :2]), fm.vec_to_policy(log.vel[ks][:, a, :2])
+        prp, vrp = fm.pos_to_policy(log.leader[ks, :2]), fm.vec_to_policy(log.leader[ks, 2:])
+        lost = lost_obstacles(log, ks[0])       # the same for every tick of the run
         obst = fm.obstacles_to_policy(np.vstack([f.obstacles, lost])) if len(lost) else obst_p
         ue = expert_action(pp, vp, prp, vrp, obst, rc=rc, umax=umax, backend="numpy")
-        m.update(pp, vp, prp, vrp, u=clip_action(log.u[k, a], umax), u_expert=ue, obstacles=obst_p)
+        u = clip_action(log.u[ks][:, a], umax)
+        for j in range(len(ks)):                # FlockMetrics accumulates tick by tick
+            m.update(pp[j], vp[j], prp[j], vrp[j], u=u[j], u_expert=ue[j], obstacles=obst_p)
     vals = m.episode_values()
     dur = float(log.t[ticks[-1]] - log.t[ticks[0]]) if len(ticks) else 0.0
     return {"ticks": int(len(ticks)), "duration_s": dur, "completion": bool(vals["completed"]),
             **{k: _num(vals[k]) for k in ("mae", "v", "tau", "dmin")}}
+
+
+def _runs_of_equal_rows(mask: np.ndarray) -> list[np.ndarray]:
+    """Index runs of consecutive equal rows of a (T, N) bool array."""
+    if not len(mask):
+        return []
+    cut = np.flatnonzero((mask[1:] != mask[:-1]).any(1)) + 1
+    return np.split(np.arange(len(mask)), cut)
 
 
 def _num(x):
