@@ -291,6 +291,15 @@ def test_velocity_world_setpoints_at_100hz():
                     break
             assert got, "no log packet in 2 s of simulated time"
             assert got[0]["stateEstimate.vx"] == pytest.approx(0.5, abs=0.1)
+            # a yaw rate (hover setpoint, as MotionCommander.turn_left sends it): 72 deg/s, 1.25 s
+            z = r.true_state(u)["pos"][2]
+            for _ in range(125):
+                cf.commander.send_hover_setpoint(0, 0, 72.0, z)
+                r.step()
+            for _ in range(30):
+                cf.commander.send_hover_setpoint(0, 0, 0.0, z)
+                r.step()
+            assert r.true_state(u)["yaw"] == pytest.approx(90.0, abs=5.0)
     finally:
         r.close()
 
@@ -477,24 +486,40 @@ def test_heavy_loss_never_hangs_the_connect(toc_cache, seed):
         r.close()
 
 
-def test_fault_uplink_loss_seen_in_crtp_rx_rate(radio, toc_cache):
-    (u,) = start(radio, faults=FaultConfig(uplink_loss=0.5))
-    with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:  # cflib resends lost requests
-        lc = LogConfig("rx", 100)
-        lc.add_variable("crtp.rxRate")
-        scf.cf.log.add_config(lc)
-        got = []
-        lc.data_received_cb.add_callback(lambda ts, d, lc: got.append(d["crtp.rxRate"]))
-        lc.start()                         # create/start may need resends: wait for the stream
-        def send(c):
-            c.commander.send_setpoint(0, 0, 0, 0)
-        t0 = time.monotonic()
-        while not got and time.monotonic() - t0 < 5.0:
-            stream(scf.cf, 0.1, send)
-        assert got, "no crtp.rxRate log packet within 5 s of lc.start()"
-        stream(scf.cf, 1.5, send)          # rxRate is a 1 s window: let it fill with setpoints
-    # 100 setpoints/s + ~10 pings/s sent; about half arrive
-    assert 35 <= got[-1] <= 80
+def test_fault_uplink_loss_seen_in_crtp_rx_rate(toc_cache):
+    """In lockstep, one setpoint per simulated 10 ms tick, cflib's wall-clock ping stopped: the
+    firmware's 1 s rxRate window then holds exactly 100 sent setpoints, about half of which arrive
+    at 50 % uplink loss. (Streamed against the wall clock, a starved sender caught up in bursts and
+    a loaded CI machine counted 191 in one window.)"""
+    r = MockRadio(seed=1, lockstep=True)
+    try:
+        (u,) = start(r, faults=FaultConfig(uplink_loss=0.5))
+        with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:  # cflib resends lost requests
+            cf = scf.cf
+            cf.link_statistics.latency.stop()
+            lc = LogConfig("rx", 100)
+            lc.add_variable("crtp.rxRate")
+            cf.log.add_config(lc)
+            got = []
+            lc.data_received_cb.add_callback(lambda ts, d, lc: got.append(d["crtp.rxRate"]))
+            lc.start()
+
+            def tick():
+                cf.commander.send_setpoint(0, 0, 0, 0)
+                r.step()
+                r.wait_quiet()
+            for _ in range(500):           # create/start may need cflib's resends (a wall-clock
+                tick()                     # timer): tick slowly until the stream is there
+                if got:
+                    break
+                time.sleep(0.01)
+            assert got, "no crtp.rxRate log packet within 500 ticks of lc.start()"
+            for _ in range(250):           # rxRate is a 1 s window: let two fill with setpoints
+                tick()
+    finally:
+        r.close()
+    # 100 setpoints per window, each lost with p = 0.5: 50 +- 5 (1 sigma)
+    assert 30 <= got[-1] <= 70, got[-5:]
 
 
 def test_fault_latency_shows_in_cflib_ping(radio, toc_cache):
@@ -674,7 +699,10 @@ def test_cflib_motion_commander(radio):
             x = radio.true_state(u)["pos"][0]
             assert 0.3 < x < 0.6                     # velocity-loop lag: a little short, as real
             mc.turn_left(90)
-            assert radio.true_state(u)["yaw"] == pytest.approx(90.0, abs=5.0)
+            # MotionCommander times the turn on its own wall-clock thread: on a loaded machine the
+            # wall-clock simulation lost up to ~20 deg of it (69, 83 deg seen); the exact yaw-rate
+            # integration is checked in lockstep in test_velocity_world_setpoints_at_100hz
+            assert 60.0 < radio.true_state(u)["yaw"] < 100.0
         time.sleep(0.5)
         assert not radio.true_state(u)["flying"]
 
