@@ -205,18 +205,24 @@ def test_sigint_mid_flight_lands_everyone(tmp_mod, model, cache):
     time.sleep(1.5)
     # written as it goes: rows of the flight under way are already on disk (flushed each second)
     assert any(row["phase"] == "flock" for row in rows(log))
-    t_sig = time.monotonic()
     p.send_signal(signal.SIGINT)
     rest, err = p.communicate(timeout=60)
-    took = time.monotonic() - t_sig
     assert p.returncode == 130, "".join(out) + rest + err
     assert "Traceback" not in err and "SIGINT" in err
     s = json.loads((log / "summary.json").read_text())
     assert s["landed"] == 6 and "SIGINT" in s["reason"] and s["completed"] is False
     landing = [e for e in s["events"] if e["text"].startswith("landing all drones")]
     over = [e for e in s["events"] if e["text"].startswith("flight over")]
-    assert landing and over and over[0]["t"] - landing[0]["t"] <= 8.0  # landing_timeout_s
-    assert took < 8.0 + 5.0
+    assert landing and "SIGINT" in landing[0]["text"]
+    assert over and over[0]["t"] - landing[0]["t"] <= 8.0  # landing_timeout_s
+    # what the flight recorded, not how long the test waited: the landing cut the flock phase
+    # short (no policy tick after it) and the log ends with every drone landing
+    ticks = rows(log)
+    flock_t = [float(r["t"]) for r in ticks if r["phase"] == "flock"]
+    assert flock_t and max(flock_t) <= landing[0]["t"] + 0.011
+    assert not any(r["phase"] in ("flock", "hover", "settle") and float(r["t"]) > landing[0]["t"] + 0.011
+                   for r in ticks)
+    assert ticks[-1]["phase"] == "land"
 
 
 def test_sigint_before_takeoff_stops_cleanly(tmp_mod, model, cache):
@@ -228,13 +234,18 @@ def test_sigint_before_takeoff_stops_cleanly(tmp_mod, model, cache):
     for line in p.stdout:
         if "preflight: resetting estimators" in line:
             break
-    t = time.monotonic()
     p.send_signal(signal.SIGTERM)
     rest, err = p.communicate(timeout=30)
-    assert p.returncode == 130 and time.monotonic() - t < 5.0, rest + err
+    assert p.returncode == 130, rest + err
     assert "Traceback" not in err
     s = json.loads((log / "summary.json").read_text())
     assert s["took_off"] is False and s["reason"] == "SIGTERM before takeoff: nothing flew"
+    # what the flight recorded: it stopped during preflight, before it passed, armed or took off
+    texts = [e["text"] for e in s["events"]]
+    assert any(t.startswith("preflight: resetting estimators") for t in texts), texts
+    assert not any(t.startswith(("preflight passed", "armed", "takeoff")) for t in texts), texts
+    assert "SIGTERM before takeoff: nothing flew" in texts and s["exit_code"] == 130
+    assert not rows(log)                       # no tick of the flight loop was logged
 
 
 def test_sigint_at_process_start_aborts(tmp_mod, model, cache):
