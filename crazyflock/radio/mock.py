@@ -2,7 +2,8 @@
 
 One simulation thread steps every drone (vectorized, `physics.Fleet`) at 100 Hz against the
 wall clock and emits the due log blocks; uplink packets are handled in the sender's thread
-(or, with latency faults, by one delay thread), so a TOC download is not paced by the tick.
+(or, with latency faults, by one delay thread), so a TOC download is not paced by the tick --
+except streamed setpoints, which the next tick applies (`_deferred`).
 Links are made by the in-process cflib driver (`driver.MockDriver`) or the UDP SITL server
 (`udp.SitlServer`); both see the same drones.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+from collections import deque
 import logging
 import math
 import os
@@ -80,6 +82,17 @@ def _resent(header: int) -> bool:
 
 def _droppable(link, header: int) -> bool:
     return _lossy(header) or (link.resends and _resent(header))
+
+
+# Streamed setpoints (legacy and generic commander) on a link without uplink faults are handled at
+# the start of the next simulation tick instead of in the sender's thread: the physics only uses
+# them there, they keep their arrival time (setpoint age, watchdog), and the ground station's
+# 100 Hz stream then costs its thread one append each instead of the radio lock (held by a running
+# tick for a millisecond) and the firmware's decoding. Any other packet first hands over what was
+# deferred, so each link stays one FIFO.
+def _deferred(header: int) -> bool:
+    port = (header >> 4) & 0x0F
+    return port == 3 or (port == 7 and header & 0x03 == 0)
 
 
 class Link:
@@ -182,6 +195,7 @@ class MockRadio:
         self.overruns = 0
         self.sim_thread_id: int | None = None
         self._outbox: list | None = None  # set while a tick emits its log blocks (see _tick)
+        self._uplinks: deque = deque()    # (link, header, data, arrival t): see _deferred
         self._events = EventWatch()
 
     # ------------------------------------------------------------------ setup
@@ -299,6 +313,7 @@ class MockRadio:
         """Packet counters of one drone (for benchmarks): what its firmware handled and sent, and
         what the current link lost each way."""
         with self._lock:
+            self._handle_deferred()
             d = self._drone(uri)
             link = d.link
             return dict(handled=d.rx_total, sent=d.tx_total, setpoints=d.fw.setpoints,
@@ -321,6 +336,7 @@ class MockRadio:
 
     def open_link(self, drone: _Drone, deliver, on_error=None, on_stats=None, resends=True) -> Link:
         with self._lock:
+            self._handle_deferred()          # the previous client's last setpoints, before it is cut
             link = Link(self, drone, deliver, on_error, on_stats, resends)
             old = drone.link
             if old is not None:              # one client per drone: the previous one is cut off
@@ -338,6 +354,7 @@ class MockRadio:
 
     def _close_link(self, link: Link) -> None:
         with self._lock:
+            self._handle_deferred()          # what was sent before the close still arrives
             link.closed = True
             link.alive = False
             if link.drone.link is link:
@@ -363,7 +380,11 @@ class MockRadio:
     def _uplink(self, link: Link, header: int, data: bytes) -> None:
         d = link.drone
         fl = d.faults
+        if _deferred(header) and not (fl.uplink_loss or fl.latency_ms or fl.jitter_ms):
+            self._uplinks.append((link, header, data, self.now()))
+            return
         with self._lock:
+            self._handle_deferred()
             if not link.alive or self._closed:
                 return
             link.sent += 1
@@ -380,13 +401,23 @@ class MockRadio:
                 self._handle(link, header, data)
         self._run_pending()
 
-    def _handle(self, link, header, data):
+    def _handle_deferred(self) -> None:
+        """(lock held) The deferred setpoints, in arrival order, stamped with their arrival time."""
+        q = self._uplinks
+        while q:
+            link, header, data, t = q.popleft()
+            if link.alive and not self._closed:
+                link.sent += 1
+                link._win[0] += 1
+                self._handle(link, header, data, t)
+
+    def _handle(self, link, header, data, t=None):
         if not link.alive:
             return
         d = link.drone
         d.rx += 1
         d.rx_total += 1
-        d.fw.handle(header, data, self.now())
+        d.fw.handle(header, data, self.now() if t is None else t)
 
     def emit(self, i: int, header: int, data: bytes) -> None:
         """Downlink from drone i (called by its firmware, lock held)."""
@@ -521,6 +552,7 @@ class MockRadio:
 
     def _tick(self, t, dt):
         self.ticks += 1
+        self._handle_deferred()
         self._faults(t)
         self.f.step(t, dt)
         for i, text in self._events.poll(self.f):     # supervisor messages on the console
