@@ -250,7 +250,8 @@ class FlightRunner:
         self._apply(m.start(clock.now()), None)
         self._phase_changed()
         old_switch = sys.getswitchinterval()
-        sys.setswitchinterval(0.0005)   # cflib's threads and the viz worker yield the GIL fast
+        if not clock.lockstep:          # real time: cflib's threads and the viz worker yield the GIL fast
+            sys.setswitchinterval(0.0005)   # (lockstep waits for them each tick: no deadline to keep)
         try:
             next_t, k = clock.now(), 0
             while not m.done:
