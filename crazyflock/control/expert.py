@@ -57,10 +57,11 @@ class ExpertGains:
 # and then ca, cb, cg all divided by 4 (c1 kept). Dividing the three by the same factor keeps
 # every static balance of the pull to the leader against the potential and the obstacle term,
 # so the flock's shape (tau, Dmin) stays, while a state off the expert's manifold gets a label
-# 4x smaller, i.e. less often beyond the +-10 clip. Measured (tools/label_saturation.py, docs/learning.md): the labels on the shipped STGNN
-# L=3's visited states are saturated in 4.4 / 15.2 / 59.2 % of components at N = 20 / 50 / 100
-# (stiff: 19.4 / 65.4 / 89.1 %); the expert keeps C = 1.00 at N = 20..200 and tau within 8 %
-# of the paper's at N = 20..50 (stiff: 10.9 % over at N = 20); ca * N * dt = 1 at N = 200.
+# 4x smaller, i.e. less often beyond the +-10 clip. Measured (tools/label_saturation.py,
+# docs/learning.md): the labels on the shipped STGNN L=3's visited states are saturated in
+# 4.4 / 15.2 / 59.2 % of components at N = 20 / 50 / 100 (stiff: 19.4 / 65.4 / 89.1 %); the
+# expert keeps C = 1.00 at N = 20..200 and tau within 8 % of the paper's at N = 20..50 (stiff:
+# 10.9 % over at N = 20); ca * N * dt = 1 at N = 200.
 GAIN_SETS: dict[str, ExpertGains] = {
     "stiff": ExpertGains(),
     "soft": ExpertGains(ca=0.5, cb=0.25, cg=2.0, c1=3.0),
