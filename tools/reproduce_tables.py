@@ -345,6 +345,14 @@ def main(argv=None):
                                               indent=2))
 
 
+
+def _budget(fit: dict) -> str:
+    """A fit's budget as its metadata records it: a wall-clock cap in minutes (the shipped models,
+    trained before epoch budgets) or an epoch count (every training since)."""
+    if fit.get("max_seconds") is not None:
+        return f"{fit['max_seconds'] / 60:g} min"
+    return f"{fit['epochs']} epochs"
+
 def write_doc(args, models, results, eval_s, train_s):
     meta = {m: json.loads((models / m / "metadata.json").read_text()) for m in MODELS}
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
@@ -402,16 +410,16 @@ def write_doc(args, models, results, eval_s, train_s):
               "flies the course cleanly. The MAE then mostly measures how far from the expert's "
               "own flock the learned flock is.", ""]
     lines += ["## Trained models", "",
-              "| model | params | aggregation | budget (min: first fit / each refit) | "
+              "| model | params | aggregation | budget (first fit / each refit) | "
               "message (fp32 / fp16 bytes) | dataset (episodes / states) | epochs | val loss | "
               "train s |", "|---|---|---|---|---|---|---|---|---|"]
     recipe = {m: (meta[m]["architecture"].get("aggr", "mean"),
-                  meta[m]["config"]["fit0"]["max_seconds"] / 60,
-                  meta[m]["config"]["fit_k"]["max_seconds"] / 60) for m in MODELS}
+                  _budget(meta[m]["config"]["fit0"]),
+                  _budget(meta[m]["config"]["fit_k"])) for m in MODELS}
     for m in MODELS:
         d = meta[m]
         aggr, b0, bk = recipe[m]
-        lines.append(f"| {m} | {d.get('parameters', '-')} | {aggr} | {b0:g} / {bk:g} | "
+        lines.append(f"| {m} | {d.get('parameters', '-')} | {aggr} | {b0} / {bk} | "
                      f"{d['message_dim'] * 4} / {d['message_dim'] * 2} | "
                      f"{d['dataset']['episodes']} / {d['dataset']['states']} | {d['epochs']} | "
                      f"{d['validation_loss']:.4f} | {d['train_seconds']:.0f} |")
