@@ -271,12 +271,6 @@ class Firmware:
             self.blocks.clear()
             self.emit(P_LOG, 1, bytes([cmd, 0, 0]))
 
-    def log_vars_in_use(self):
-        for b in self.blocks.values():
-            if b.running:
-                for idx, _ in b.items:
-                    yield idx
-
     def log_tick(self, t, values) -> None:
         """Emit every running block that is due; `values[idx]` is the (N,) sequence of var idx."""
         half_tick = 0.5 * self.sim.tick_s
