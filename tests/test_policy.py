@@ -128,16 +128,19 @@ def test_step_shapes_metadata_and_message_size(tiny):
     assert ub.shape == (2, 6, 2)
 
 
+def counting(backend, rows: list):
+    """`backend`, recording how many drone rows each call gets."""
+    def counted(obs, memory, inbox, mask):
+        rows.append(len(obs))
+        return backend(obs, memory, inbox, mask)
+    return counted
+
+
 def test_one_batched_call_equals_one_call_per_drone(tiny):
     """Rows never mix: the batched ORT call gives every drone what its own call gives."""
     r = PolicyRunner.load(tiny, dt=0.01, rc=1.0, n_drones=12)
     calls = []
-    batched = r.backend
-
-    def counted(obs, memory, inbox, mask):
-        calls.append(len(obs))
-        return batched(obs, memory, inbox, mask)
-
+    counted = counting(r.backend, calls)
     ps, vs = drift(12, 8)
     u_batched, _ = roll(r, ps, vs)
     r.backend = PerDrone(counted)
@@ -151,13 +154,7 @@ def test_inactive_drones_skip_the_backend(tiny):
     swarm of only them gets."""
     r = PolicyRunner.load(tiny, dt=0.01, rc=1.0, n_drones=8)
     seen = []
-    inner = r.backend
-
-    def spy(obs, memory, inbox, mask):
-        seen.append(len(obs))
-        return inner(obs, memory, inbox, mask)
-
-    r.backend = spy
+    r.backend = counting(r.backend, seen)
     ps, vs = drift(8, 5)
     active = np.arange(8) % 3 != 0
     u, _ = roll(r, ps, vs, active=active)
