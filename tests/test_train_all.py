@@ -44,6 +44,7 @@ def test_seeds_lay_out_models_x_seeds_and_uniform_is_one_recipe(tmp_path):
     (["--seeds", "0"], "--seeds: expected >= 1"),
     (["--jobs", "0"], "--jobs: expected >= 1"),
     (["--", "--expert-gains", "stiff"], "give it to train_all"),
+    (["--resume", "--ray"], "--resume: local executor only"),
 ])
 def test_bad_arguments_are_one_line(argv, message, capsys):
     with pytest.raises(SystemExit) as exc:
@@ -103,6 +104,34 @@ def test_tiny_study_on_local_ray_matches_local_processes(local_study, tmp_path):
             if summary[metric] is not None:
                 assert summary[metric]["mean"] == pytest.approx(local_cells[key][metric]["mean"],
                                                                 rel=1e-6), (key, metric)
+
+
+@pytest.mark.slow
+def test_resume_keeps_finished_trainings_and_retrains_another_recipe(local_study, tmp_path):
+    out = tmp_path / "study"
+    for s in (0, 1):   # a finished study's folders, copied, each log marked
+        src, dst = local_study / f"seed{s}" / "stgnn_l1", out / f"seed{s}" / "stgnn_l1"
+        dst.mkdir(parents=True)
+        for f in src.iterdir():
+            (dst / f.name).write_bytes(f.read_bytes())
+        with open(dst / "train.log", "a") as log:
+            log.write("MARK: copied\n")
+    meta = out / "seed1" / "stgnn_l1" / "metadata.json"   # seed 1 now says 2 epochs
+    doc = json.loads(meta.read_text())
+    doc["recipe"]["epochs"] = 2
+    meta.write_text(json.dumps(doc))
+    data = str(tmp_path / "expert_{seed}.npz")
+    assert train_all.main(["--out", str(out), "--data", data, "--resume", *TINY, *TINY_TRAIN]) == 0
+    log = {s: (out / f"seed{s}" / "stgnn_l1" / "train.log").read_text() for s in (0, 1)}
+    assert "MARK: copied" in log[0]              # kept: same recipe
+    assert "MARK: copied" not in log[1]          # trained again: another recipe
+    assert json.loads(meta.read_text())["recipe"]["epochs"] == 1
+    doc, cells = _cells(out)
+    _, local_cells = _cells(local_study)
+    assert [t["returncode"] for t in doc["trainings"]] == [0, 0]
+    assert cells.keys() == local_cells.keys()
+    for key, summary in cells.items():           # the kept and the retrained model fly as before
+        assert summary["completion_rate"] == local_cells[key]["completion_rate"], key
 
 
 def test_fit_batches_counts_the_recipe_by_hand():

@@ -92,6 +92,25 @@ def train_job(job: dict, data: str | None) -> dict:
                 log=(r.stdout + r.stderr)[-4000:])
 
 
+# recipe fields that say where a training wrote and how it printed, not what it trained
+NOT_RECIPE = ("out", "data", "quiet")
+
+
+def finished_training(job: dict) -> dict | None:
+    """--resume: the record of a training already in job["out"] (weights.pt and a metadata.json
+    whose recipe is this job's), else None. A folder with another recipe is trained again."""
+    out = Path(job["out"])
+    if not (out / "weights.pt").is_file() or not (out / "metadata.json").is_file():
+        return None
+    meta = json.loads((out / "metadata.json").read_text())
+    want = vars(train_arguments(job["argv"]))
+    recipe = meta.get("recipe") or {}
+    if any(recipe.get(k) != v for k, v in want.items() if k not in NOT_RECIPE):
+        return None
+    return dict(name=job["name"], seed=job["seed"], returncode=0,
+                seconds=float(meta.get("train_seconds", 0.0)), cmd="(resumed)", log="")
+
+
 def train_job_remote(job: dict) -> dict:
     """train_job on a Ray worker, into its own temporary folder; the folder's files come back
     as bytes (no shared file system needed), and the worker builds its own expert data."""
@@ -182,8 +201,11 @@ def run_local(args, todo, gains: str):
         data[s] = (Path(args.data.format(seed=s)) if args.data else
                    ROOT / "data" / f"expert_{gains}_seed{s}.npz")
         build_data(data[s], args.extra, s)
+    def train(job):
+        return (args.resume and finished_training(job)) or train_job(job, str(data[job["seed"]]))
+
     with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
-        recs = list(pool.map(lambda j: train_job(j, str(data[j["seed"]])), todo))
+        recs = list(pool.map(train, todo))
     codes = [report(r, j["out"]) for r, j in zip(recs, todo)]
     results = {}
     if args.evaluate:
@@ -346,6 +368,9 @@ def parse(argv):
     ap.add_argument("--eval-seed", type=int, default=0)
     ap.add_argument("--eval-steps", type=int, default=None,
                     help="ticks per evaluation episode (default: the scenario's)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep every training already in its output folder with the same recipe "
+                         "(e.g. evaluate a finished study: --resume --evaluate); local only")
     ap.add_argument("--estimate", action="store_true",
                     help="measure each model's CPU s per batch, count the recipe's batches and "
                          "print the study's training cost; trains nothing")
@@ -360,6 +385,8 @@ def parse(argv):
             ap.error(f"--{flag}: expected >= 1, got {getattr(args, flag)}")
     if args.seeds is not None and args.seeds < 1:
         ap.error(f"--seeds: expected >= 1, got {args.seeds}")
+    if args.resume and args.ray:
+        ap.error("--resume: local executor only (a Ray study's folders live on its workers)")
     if "--expert-gains" in args.extra:
         ap.error("--expert-gains: give it to train_all (it labels the shared data and the "
                  "expert cells too), not after --")
