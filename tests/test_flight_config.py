@@ -48,8 +48,8 @@ U1, U3 = "radio://0/80/2M/E7E7E7E701", "radio://0/80/2M/E7E7E7E703"
 CASES = [
     ("unknown top-level key", lambda d: d.update(speeed=1),
      "speeed: unknown key (expected one of: name, description, simulation_only, drones, arena, "
-     "obstacles, leader, altitude_m, takeoff_s, land_s, hover_s, model, control, comm, frame, "
-     "safety, firmware_params, dry_run)"),
+     "obstacles, leader, altitude_m, takeoff_s, land_s, hover_s, takeoff, land, model, control, "
+     "comm, frame, safety, firmware_params, dry_run)"),
     ("unknown nested key", lambda d: d["safety"].update(max_sped=1),
      "safety.max_sped: unknown key (expected one of: min_separation_m, collision_distance_m, "
      "max_speed_mps, max_accel_mps2, min_battery_v, link_timeout_s, landing_timeout_s, "
@@ -174,10 +174,10 @@ def test_missing_flight_file(capsys, tmp_path):
     assert code == 2 and lines == [f"{tmp_path / 'none.yaml'}: no such file"]
 
 
-@pytest.mark.parametrize("name", ["six_obstacle", "hover_check", "swarm20_sim"])
+@pytest.mark.parametrize("name", ["six_obstacle", "hover_check", "swarm20_sim", "six_choreo"])
 def test_shipped_flights_are_valid(name):
     fl = load_flight(SIX.parent / f"{name}.yaml", load_model=False)
-    assert fl.n == {"six_obstacle": 6, "hover_check": 1, "swarm20_sim": 20}[name]
+    assert fl.n == {"six_obstacle": 6, "hover_check": 1, "swarm20_sim": 20, "six_choreo": 6}[name]
     assert fl.leader.duration() > 0
 
 

@@ -16,11 +16,11 @@ from math import comb
 
 import numpy as np
 
-ORDER = 8                    # coefficients per axis (7th-order polynomials)
+from crazyflock.poly import ORDER, evaluate, poly7  # noqa: F401 -- the shared poly4d maths
+
 POLY4D_SIZE = 4 * 4 * ORDER + 4   # firmware struct poly4d: float p[4][8]; float duration
 DEG = 180.0 / math.pi
 _K = np.arange(float(ORDER))
-_D2 = _K[2:] * (_K[2:] - 1)
 
 
 def wrap_deg(a):
@@ -28,20 +28,6 @@ def wrap_deg(a):
 
 
 # ------------------------------------------------------------------ evaluation
-def evaluate(c, tau):
-    """Position, velocity, acceleration of polynomials c (N, A, 8) at local times tau (N,):
-    three (N, A) arrays."""
-    tau = np.asarray(tau, float)
-    basis = np.zeros((len(tau), ORDER, 3))                   # t^k and its two derivatives
-    pw = tau[:, None] ** _K[:-1]                             # (N, 7): t^0 .. t^6
-    basis[:, 1:, 0] = pw * tau[:, None]
-    basis[:, 0, 0] = 1.0
-    basis[:, 1:, 1] = _K[1:] * pw
-    basis[:, 2:, 2] = _D2 * pw[:, :-1]
-    out = np.matmul(c, basis)                                # (N, A, 3)
-    return out[..., 0], out[..., 1], out[..., 2]
-
-
 def end_state(c, d):
     """(pos, vel, acc) of piece c (A, 8) at its end d: the boundary condition of what follows."""
     p, v, a = evaluate(c[None], np.array([d]))
@@ -49,22 +35,6 @@ def end_state(c, d):
 
 
 # ------------------------------------------------------------------ building
-def poly7(p0, v0, a0, p1, v1, a1, T):
-    """(A, 8) coefficients of the 7th-order polynomial from (p0, v0, a0, jerk 0) to
-    (p1, v1, a1, jerk 0) in T seconds: the planner's piece for go_to, takeoff, land, spiral."""
-    T = max(float(T), 1e-3)
-    rows = []
-    for t in (0.0, T):
-        for d in range(4):
-            row = np.zeros(ORDER)
-            for k in range(d, ORDER):
-                row[k] = math.factorial(k) / math.factorial(k - d) * t ** (k - d)
-            rows.append(row)
-    z = np.zeros_like(np.asarray(p0, float))
-    rhs = np.stack([p0, v0, a0, z, p1, v1, a1, z], axis=0)   # (8, A)
-    return np.linalg.solve(np.array(rows), rhs).T
-
-
 def bezier(points, duration):
     """(8,) power-basis coefficients in local time of the Bezier curve through `points`
     (1, 2, 4 or 8 control points) over `duration` s -- a compressed piece's axis."""

@@ -4,11 +4,12 @@
 then the cross-field rules (duplicate URIs, start positions outside the arena / inside obstacles /
 closer than the minimum separation, leader path inside the arena, altitude inside the geofence,
 the firmware parameter file and the drone types it must define, the model's dt and Rc against the
-control rate and comm range). All problems are collected and raised as one `FlightFileError`,
+control rate and comm range, the poly trajectories of the leader and the takeoff / landing
+choreography: `_trajectory_problems`). All problems are collected and raised as one `FlightFileError`,
 one `file:field.path: what is wrong` per line.
 
 Units: metres, seconds, m/s in the WORLD frame (the room) unless a field says policy frame.
-Relative paths (model, firmware_params) are relative to the flight file's folder.
+Relative paths (model, firmware_params, trajectories) are relative to the flight file's folder.
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from crazyflock.errors import UserError
+from crazyflock.poly import POLY4D_BYTES, PolyTrajectory, TrajectoryFileError
 from crazyflock.station.frames import FrameMap
-from crazyflock.station.leader import LeaderPath
+from crazyflock.station.leader import LeaderPath, TrajectoryLeader
+from crazyflock.station.mission import Choreo
 from crazyflock.station.params import ParamFile, load_param_file, pydantic_messages, read_yaml
 
 URI_RE = re.compile(r"^radio://(\d+)/(\d+)/(250K|1M|2M)/([0-9A-Fa-f]{10})$")
@@ -87,11 +90,23 @@ class Obstacle(_Strict):
 
 
 class Leader(_Strict):
-    start: Vec2
-    speed: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=3.0, description="world m/s")]
+    """start + waypoints (or direction + duration_s) at speed, or a poly trajectory (its x, y)."""
+    start: Optional[Vec2] = None
+    speed: Optional[Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=3.0)]] = None   # world m/s
     waypoints: list[Vec2] = []
     direction: Vec2 = (1.0, 0.0)
     duration_s: Optional[Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=600.0)]] = None
+    trajectory: Optional[str] = Field(None, description="Crazyswarm poly CSV; x, y in the world frame")
+    timescale: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=100.0)] = 1.0
+
+
+class Choreography(_Strict):
+    """A takeoff or landing flown by each drone's high-level planner on an uploaded trajectory
+    (start_trajectory's options, as Crazyswarm2's startTrajectory: relative by default)."""
+    trajectory: str = Field(description="Crazyswarm poly CSV (uav_trajectories format)")
+    timescale: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=10.0)] = 1.0
+    reversed: bool = False
+    relative: bool = True
 
 
 class Control(_Strict):
@@ -174,6 +189,8 @@ class FlightFile(_Strict):
     takeoff_s: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=30.0)] = 2.5
     land_s: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=30.0)] = 2.5
     hover_s: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=60.0)] = 2.0
+    takeoff: Optional[Choreography] = None
+    land: Optional[Choreography] = None
     model: str
     control: Control = Control()
     comm: Comm = Comm()
@@ -211,12 +228,16 @@ class Flight:
     """A validated flight: the parsed file plus everything derived from it."""
 
     def __init__(self, path: Path, spec: FlightFile, params: ParamFile | None,
-                 model_path: Path, param_path: Path | None):
+                 model_path: Path, param_path: Path | None, trajs: dict | None = None):
         self.path, self.spec, self.params = path, spec, params
         self.model_path, self.param_path = model_path, param_path
         self.frame = FrameMap(tuple(spec.frame.offset), spec.frame.scale)
         ld = spec.leader
-        self.leader = LeaderPath(ld.start, ld.speed, ld.waypoints, ld.direction, ld.duration_s)
+        trajs = trajs or {}
+        self.leader = (TrajectoryLeader(trajs["leader"], ld.timescale) if ld.trajectory else
+                       LeaderPath(ld.start, ld.speed, ld.waypoints, ld.direction, ld.duration_s))
+        # takeoff / landing choreography and what the preflight uploads: [(tid, PolyTrajectory)]
+        self.uploads, self.takeoff_traj, self.land_traj = _choreography(spec, trajs)
         self.uris = [d.uri for d in spec.drones]
         self.labels = [d.label() for d in spec.drones]
         self.starts = np.array([d.start for d in spec.drones], dtype=np.float64)
@@ -240,6 +261,23 @@ class Flight:
         f.update(self.spec.dry_run.drones.get(uri, None).given() if uri in self.spec.dry_run.drones
                  else {})
         return f
+
+
+def _choreography(spec, trajs: dict):
+    """(uploads [(tid, PolyTrajectory)], takeoff Choreo, land Choreo); one id per distinct file,
+    so a landing that flies the takeoff file reversed uploads it once."""
+    uploads, ids, out = [], {}, []
+    for key in ("takeoff", "land"):
+        ch = getattr(spec, key)
+        if ch is None:
+            out.append(None)
+            continue
+        if ch.trajectory not in ids:
+            ids[ch.trajectory] = len(uploads) + 1
+            uploads.append((ids[ch.trajectory], trajs[key]))
+        out.append(Choreo(Path(ch.trajectory).name, ids[ch.trajectory],
+                          trajs[key].duration * ch.timescale, ch.timescale, ch.relative, ch.reversed))
+    return uploads, *out
 
 
 def _resolve(base: Path, p: str) -> Path:
@@ -302,21 +340,16 @@ def load_flight(path, *, load_model: bool = True) -> Flight:
                 f"({arena_txt})")
 
     ld = spec.leader
-    if not ld.waypoints and ld.duration_s is None:
-        err("leader", "give waypoints, or a direction with duration_s (the leader must stop)")
-    if ld.waypoints and ld.duration_s is not None:
-        err("leader.duration_s", "not used with waypoints (the path's length sets the duration)")
-    if math.hypot(*ld.direction) < 1e-9:
-        err("leader.direction", "must be a non-zero vector")
-    if not inside(ld.start):
-        err("leader.start", f"({ld.start[0]:g}, {ld.start[1]:g}) is outside the arena ({arena_txt})")
-    for k, w in enumerate(ld.waypoints):
-        if not inside(w):
-            err(f"leader.waypoints[{k}]", f"({w[0]:g}, {w[1]:g}) is outside the arena ({arena_txt})")
-    if ld.speed >= s.max_speed_mps:
-        err("leader.speed", f"{ld.speed:g} m/s must be below safety.max_speed_mps "
-            f"({s.max_speed_mps:g}) or the flock cannot follow")
-    if not errors and not ld.waypoints and ld.duration_s is not None:
+    trajs = _trajectory_problems(spec, path.parent, err)
+    if ld.trajectory is None:
+        for key in ("start", "speed"):
+            if getattr(ld, key) is None:
+                err(f"leader.{key}", "required key is missing (or give leader.trajectory)")
+        if "timescale" in ld.model_fields_set:
+            err("leader.timescale", "only with leader.trajectory (a waypoint leader has a speed)")
+    if ld.trajectory is None and ld.start is not None and ld.speed is not None:
+        _waypoint_leader_problems(ld, s, inside, arena_txt, err)
+    if not errors and ld.trajectory is None and not ld.waypoints and ld.duration_s is not None:
         end = LeaderPath(ld.start, ld.speed, (), ld.direction, ld.duration_s).points[-1]
         if not inside(end):
             err("leader.duration_s", f"the leader ends at ({end[0]:.2f}, {end[1]:.2f}), outside the "
@@ -362,7 +395,7 @@ def load_flight(path, *, load_model: bool = True) -> Flight:
         err("model", f"{model_path}: no such file")
     if errors:
         raise FlightFileError(errors)
-    flight = Flight(path, spec, params, model_path, param_path)
+    flight = Flight(path, spec, params, model_path, param_path, trajs)
     if load_model:
         from crazyflock.policy import PolicyRunner
         try:
@@ -372,3 +405,183 @@ def load_flight(path, *, load_model: bool = True) -> Flight:
         except UserError as exc:
             raise FlightFileError([f"{f}:model: {line}" for line in str(exc).splitlines()]) from None
     return flight
+
+
+def _waypoint_leader_problems(ld, s, inside, arena_txt, err) -> None:
+    """A start + waypoints (or direction + duration_s) leader: stops, inside the arena, slower
+    than the drones may fly."""
+    if not ld.waypoints and ld.duration_s is None:
+        err("leader", "give waypoints, or a direction with duration_s (the leader must stop)")
+    if ld.waypoints and ld.duration_s is not None:
+        err("leader.duration_s", "not used with waypoints (the path's length sets the duration)")
+    if math.hypot(*ld.direction) < 1e-9:
+        err("leader.direction", "must be a non-zero vector")
+    if not inside(ld.start):
+        err("leader.start", f"({ld.start[0]:g}, {ld.start[1]:g}) is outside the arena ({arena_txt})")
+    for k, w in enumerate(ld.waypoints):
+        if not inside(w):
+            err(f"leader.waypoints[{k}]", f"({w[0]:g}, {w[1]:g}) is outside the arena ({arena_txt})")
+    if ld.speed >= s.max_speed_mps:
+        err("leader.speed", f"{ld.speed:g} m/s must be below safety.max_speed_mps "
+            f"({s.max_speed_mps:g}) or the flock cannot follow")
+
+
+# ---------------------------------------------------------------- poly trajectories
+TRAJ_MEMORY_BYTES = 4096     # a stock Crazyflie 2.1's trajectory memory (31 poly4d pieces)
+SAMPLE_S = 0.01              # trajectories are checked at this step of flown time
+RISE_TOL_M = 0.05            # a takeoff must end (a landing start) this close to altitude_m
+MAX_TAKEOFF_S = 30.0         # as takeoff_s's limit
+
+
+def _read_trajectory(base: Path, field: str, name: str, err):
+    """The PolyTrajectory a flight-file field names, or None after reporting why not."""
+    p = _resolve(base, name)
+    try:
+        return PolyTrajectory.from_csv(p)
+    except FileNotFoundError:
+        err(field, f"{p}: no such file")
+    except TrajectoryFileError as exc:
+        err(field, f"{p}: {exc}")
+    return None
+
+
+def _flown(traj, timescale=1.0, reversed=False):
+    """Times (T,), positions and velocities (T, 4) of the trajectory as start_trajectory flies it."""
+    t = np.append(np.arange(0.0, traj.duration * timescale, SAMPLE_S), traj.duration * timescale)
+    return (t, *traj.flown(t, reversed=reversed, timescale=timescale))
+
+
+def _too_fast(t, v, limit, what):
+    """'top speed ... above ...' text when the sampled speed reaches `limit`, else None."""
+    speed = np.linalg.norm(v, axis=1)
+    k = int(np.argmax(speed))
+    if speed[k] >= limit:
+        return (f"{what} reaches {speed[k]:.2f} m/s at t = {t[k]:.2f} s; it must stay below "
+                f"safety.max_speed_mps ({limit:g}) (raise its timescale)")
+    return None
+
+
+def _trajectory_problems(spec, base: Path, err) -> dict:
+    """Read and check every trajectory the flight names; returns {'leader' | 'takeoff' | 'land':
+    PolyTrajectory} for those that could be read."""
+    trajs = {}
+    ld = spec.leader
+    if ld.trajectory is not None:
+        for key in ("start", "speed", "duration_s"):
+            if getattr(ld, key) is not None:
+                err(f"leader.{key}", "not used with leader.trajectory (the trajectory sets the "
+                    "path and its timing)")
+        for key in ("waypoints", "direction"):
+            if key in ld.model_fields_set:
+                err(f"leader.{key}", "not used with leader.trajectory (the trajectory sets the path)")
+        tr = _read_trajectory(base, "leader.trajectory", ld.trajectory, err)
+        if tr is not None:
+            trajs["leader"] = tr
+            _leader_traj_problems(spec, tr, _resolve(base, ld.trajectory), err)
+    for key in ("takeoff", "land"):
+        ch = getattr(spec, key)
+        if ch is None:
+            continue
+        tr = _read_trajectory(base, f"{key}.trajectory", ch.trajectory, err)
+        if tr is not None:
+            trajs[key] = tr
+            (_takeoff_problems if key == "takeoff" else _land_problems)(
+                spec, ch, tr, f"{_resolve(base, ch.trajectory)}", err)
+    files = {spec.takeoff.trajectory: trajs.get("takeoff")} if spec.takeoff else {}
+    if spec.land:
+        files.setdefault(spec.land.trajectory, trajs.get("land"))
+    pieces = sum(tr.pieces for tr in files.values() if tr is not None)
+    if pieces * POLY4D_BYTES > TRAJ_MEMORY_BYTES:
+        err("land" if spec.land else "takeoff",
+            f"the takeoff and landing trajectories have {pieces} pieces; a Crazyflie's trajectory "
+            f"memory holds {TRAJ_MEMORY_BYTES // POLY4D_BYTES} ({TRAJ_MEMORY_BYTES} bytes, "
+            f"{POLY4D_BYTES} per piece)")
+    return trajs
+
+
+def _leader_traj_problems(spec, tr, p: Path, err) -> None:
+    ld, s = spec.leader, spec.safety
+    lo, hi = np.array(spec.arena.min), np.array(spec.arena.max)
+    t, pos, vel = _flown(tr, ld.timescale)
+    out = np.flatnonzero(((pos[:, :2] < lo[:2]) | (pos[:, :2] > hi[:2])).any(1))
+    if len(out):
+        k = out[0]
+        err("leader.trajectory", f"{p}: the leader leaves the arena (x [{lo[0]:g}, {hi[0]:g}], "
+            f"y [{lo[1]:g}, {hi[1]:g}]) at t = {t[k]:.2f} s, at ({pos[k, 0]:.2f}, {pos[k, 1]:.2f})")
+    fast = _too_fast(t, vel[:, :2], s.max_speed_mps, "the leader")
+    if fast:
+        err("leader.trajectory", f"{p}: {fast}, or the flock cannot follow")
+
+
+def _takeoff_problems(spec, ch, tr, p: str, err) -> None:
+    """Every drone's flown takeoff: ends at altitude_m, inside the arena, clear of obstacles,
+    slower than max_speed_mps; takeoff_s is then not used."""
+    s = spec.safety
+    if "takeoff_s" in spec.model_fields_set:
+        err("takeoff_s", "not used with takeoff.trajectory (its duration x timescale is the takeoff)")
+    if tr.duration * ch.timescale > MAX_TAKEOFF_S:
+        err("takeoff.trajectory", f"{p}: flies {tr.duration * ch.timescale:g} s (x timescale); "
+            f"a takeoff takes at most {MAX_TAKEOFF_S:g} s")
+        return
+    t, pos, vel = _flown(tr, ch.timescale, ch.reversed)
+    starts = np.array([[*d.start, 0.0] for d in spec.drones])
+    if ch.relative:
+        paths = starts[:, None, :] + (pos[None, :, :3] - pos[0, :3])      # (N, T, 3)
+        rise = pos[-1, 2] - pos[0, 2]
+        if abs(rise - spec.altitude_m) > RISE_TOL_M:
+            err("takeoff.trajectory", f"{p}: rises {rise:.2f} m; it must rise altitude_m "
+                f"({spec.altitude_m:g} m) within {RISE_TOL_M:g} m (drones take off from the floor)")
+    else:
+        paths = np.broadcast_to(pos[None, :, :3], (len(starts), len(t), 3))
+        for i, st in enumerate(starts):
+            gap = float(np.linalg.norm(pos[0, :3] - st))
+            if gap > s.start_tolerance_m:
+                err("takeoff.relative", f"false: {p} starts at ({pos[0, 0]:.2f}, {pos[0, 1]:.2f}, "
+                    f"{pos[0, 2]:.2f}), {gap:.2f} m from drones[{i}]'s start (safety.start_tolerance_m "
+                    f"is {s.start_tolerance_m:g}); use relative: true for a swarm")
+                break
+        if abs(pos[-1, 2] - spec.altitude_m) > RISE_TOL_M:
+            err("takeoff.trajectory", f"{p}: ends at z = {pos[-1, 2]:.2f} m; it must end at "
+                f"altitude_m ({spec.altitude_m:g} m) within {RISE_TOL_M:g} m")
+    _path_problems(spec, paths, t, "takeoff.trajectory", p, err)
+    fast = _too_fast(t, vel[:, :3], s.max_speed_mps, "the takeoff")
+    if fast:
+        err("takeoff.trajectory", f"{p}: {fast}")
+
+
+def _path_problems(spec, paths, t, field, p, err) -> None:
+    """The first drone whose flown path (N, T, 3) leaves the arena or nears an obstacle."""
+    lo, hi = np.array(spec.arena.min), np.array(spec.arena.max)
+    for i in range(len(paths)):
+        out = np.flatnonzero(((paths[i] < lo) | (paths[i] > hi)).any(1))
+        if len(out):
+            q = paths[i, out[0]]
+            err(field, f"{p}: drones[{i}] leaves the arena at t = {t[out[0]]:.2f} s, at "
+                f"({q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f})")
+            return
+        for k, o in enumerate(spec.obstacles):
+            clear = np.linalg.norm(paths[i, :, :2] - np.array(o.center), axis=1) - o.radius
+            j = int(np.argmin(clear))
+            if clear[j] < spec.safety.min_separation_m / 2:
+                err(field, f"{p}: drones[{i}] passes {max(clear[j], 0.0):.2f} m from obstacles[{k}]'s "
+                    f"edge at t = {t[j]:.2f} s (keep {spec.safety.min_separation_m / 2:g} m clear)")
+                return
+
+
+def _land_problems(spec, ch, tr, p: str, err) -> None:
+    """The planned landing: relative (it starts wherever each drone hovers), descends altitude_m,
+    ends within the landing timeout, slower than max_speed_mps."""
+    s = spec.safety
+    if not ch.relative:
+        err("land.relative", "must be true: a landing starts wherever each drone hovers")
+    t, pos, vel = _flown(tr, ch.timescale, ch.reversed)
+    drop = pos[0, 2] - pos[-1, 2]
+    if abs(drop - spec.altitude_m) > RISE_TOL_M:
+        err("land.trajectory", f"{p}: descends {drop:.2f} m; it must descend altitude_m "
+            f"({spec.altitude_m:g} m) within {RISE_TOL_M:g} m (drones land on the floor)")
+    if t[-1] >= s.landing_timeout_s:
+        err("land.trajectory", f"{p}: flies {t[-1]:g} s (x timescale), not below "
+            f"safety.landing_timeout_s ({s.landing_timeout_s:g})")
+    fast = _too_fast(t, vel[:, :3], s.max_speed_mps, "the landing")
+    if fast:
+        err("land.trajectory", f"{p}: {fast}")

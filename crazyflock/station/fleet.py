@@ -1,6 +1,7 @@
 """The fleet: the only code that sends commands to the drones (cflib's public API).
 
-arm / disarm (supervisor), land / stop (high-level commander), streamed velocity or position
+arm / disarm (supervisor), land / stop / start_trajectory (high-level commander), the trajectory
+upload (trajectory memory, `cf.mem`, and define_trajectory), streamed velocity or position
 setpoints (the takeoff climb too) and notify-setpoint-stop (commander), emergency stop
 (supervisor). Queries
 (parameters, log blocks, supervisor state) stay in `link`. Every call is per drone and guarded: a
@@ -12,6 +13,8 @@ commands and is never swallowed silently.
 from __future__ import annotations
 
 import numpy as np
+
+from crazyflock.poly import POLY4D_BYTES
 
 ESTOP_REPEAT = 3         # an emergency stop is sent this many times (it is not acknowledged)
 
@@ -74,6 +77,42 @@ class Fleet:
             cf.high_level_commander.land(float(z0[i]) if z0 is not None else 0.0, float(duration_s))
         return self._each("land", idx, one)
 
+    def upload(self, i: int, trajectories) -> None:
+        """Write trajectories [(tid, PolyTrajectory)] one after the other into drone i's
+        trajectory memory and define each (poly4d); raises on any failure (the preflight then
+        stops the flight before anything flies). For `link.parallel`, one drone per thread."""
+        from cflib.crazyflie.mem import MemoryElement, Poly4D
+
+        cf = self.cfs[i]
+        mems = cf.mem.get_mems(MemoryElement.TYPE_TRAJ)
+        if not mems:
+            raise RuntimeError("the firmware reports no trajectory memory (high-level commander "
+                               "trajectories unsupported)")
+        pieces, defs = [], []
+        for tid, traj in trajectories:
+            defs.append((tid, len(pieces) * POLY4D_BYTES, traj.pieces))
+            pieces.extend(Poly4D(float(d), *(Poly4D.Poly([float(x) for x in c[a]]) for a in range(4)))
+                          for c, d in zip(traj.coeffs, traj.durations))
+        need = len(pieces) * POLY4D_BYTES
+        if need > mems[0].size:
+            raise RuntimeError(f"the trajectories need {need} bytes, its trajectory memory holds "
+                               f"{mems[0].size}")
+        mems[0].trajectory = pieces
+        if not mems[0].write_data_sync():
+            raise RuntimeError("trajectory memory write failed")
+        for tid, offset, n in defs:
+            cf.high_level_commander.define_trajectory(tid, offset, n)
+
+    def start_trajectory(self, idx, choreo) -> list[int]:
+        """Stop the setpoint stream (a landing), then start_trajectory with the choreography's
+        options (`mission.Choreo`)."""
+        def one(cf, i):
+            cf.commander.send_notify_setpoint_stop()
+            cf.high_level_commander.start_trajectory(
+                choreo.tid, time_scale=float(choreo.timescale), relative_position=bool(choreo.relative),
+                reversed=bool(choreo.reversed))
+        return self._each("start trajectory", idx, one)
+
     def stop(self, idx) -> list[int]:
         """Motors off (high-level stop), for drones on the ground."""
         return self._each("stop motors", idx, lambda cf, i: cf.high_level_commander.stop())
@@ -91,11 +130,18 @@ class Fleet:
 
     def apply(self, c, setpoints, targets: np.ndarray, z0, plan, yaw_deg: np.ndarray) -> None:
         """One tick of the mission's commands (`mission.Commands`): stream the setpoints to the
-        `targets` (bool mask) -> land -> stop -> emergency stop. A drone whose land command fails
-        is emergency-stopped (it cannot be left flying without a command)."""
+        `targets` (bool mask) -> takeoff / landing trajectories -> land -> stop -> emergency stop.
+        A drone whose landing trajectory fails to start lands high level; one whose land command
+        fails is emergency-stopped (it cannot be left flying without a command). A drone whose
+        takeoff trajectory fails stays on the ground (the mission's altitude check lands all)."""
         if setpoints is not None:
             self.stream(setpoints, np.flatnonzero(targets), yaw_deg)
-        failed = self.land(c.land, z0, plan.land_s) if c.land else []
+        if c.takeoff_traj:
+            self.start_trajectory(c.takeoff_traj, plan.takeoff_traj)
+        land = list(c.land)
+        if c.land_traj:
+            land += self.start_trajectory(c.land_traj, plan.land_traj)
+        failed = self.land(land, z0, plan.land_s) if land else []
         if c.stop:
             self.stop(c.stop)
         estop = sorted(set(c.estop) | set(failed))

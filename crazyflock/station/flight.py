@@ -152,6 +152,7 @@ class FlightRunner:
         self._check_stop()
         self._params()
         self._check_stop()
+        self._upload()
         self._fail("log blocks", self.link.start_logging())
         self._preflight()
         self._check_stop()
@@ -184,6 +185,13 @@ class FlightRunner:
         errs.update(probs)
         self._fail(f"firmware parameters ({f.param_path})", errs)
         self.event(f"firmware parameters verified on every drone ({f.param_path})")
+
+    def _upload(self) -> None:
+        """Takeoff / landing choreography into every drone's trajectory memory (none: nothing)."""
+        if self.f.uploads:
+            self._fail("trajectory upload", pf.upload_trajectories(self.link, self.fleet, self.f))
+            n = sum(tr.pieces for _, tr in self.f.uploads)
+            self.event(f"trajectories uploaded and defined on every drone ({n} pieces)")
 
     def _preflight(self) -> None:
         s, link = self.spec.safety, self.link

@@ -10,6 +10,12 @@ instead of a high-level takeoff: a drone whose link dies is then stopped by its 
 setpoint watchdog in every phase (a high-level takeoff goes on hovering without a link). Only the
 landing is high level: it ends on the ground without the station.
 
+Choreography (the flight file's `takeoff:` / `land:` trajectories, `Choreo`): the takeoff is then
+each drone's own planner flying the uploaded trajectory (start_trajectory; no watchdog until the
+flock streams), and the planned landing ("flight complete") too. Every other landing (operator,
+safety, a lost drone, a failed takeoff) stays the plain high-level land straight down, which is
+right from any height; it uses land_s.
+
 | finding                  | in takeoff / flock / hover / settle        | in land                          |
 | ------------------------ | ------------------------------------------ | -------------------------------- |
 | operator interrupt       | land all (exit 130)                        | keep landing                     |
@@ -44,6 +50,23 @@ AIRBORNE_PHASES = (TAKEOFF, FLOCK, HOVER, SETTLE)
 
 
 @dataclass(frozen=True)
+class Choreo:
+    """A takeoff or planned landing flown by each drone's planner: the uploaded trajectory `tid`,
+    started with start_trajectory(tid, time_scale, relative, reversed); it lasts `duration` s."""
+    name: str
+    tid: int
+    duration: float
+    timescale: float = 1.0
+    relative: bool = True
+    reversed: bool = False
+
+    def describe(self) -> str:
+        opts = [f"x{self.timescale:g}" if self.timescale != 1 else "",
+                "reversed" if self.reversed else "", "relative" if self.relative else "absolute"]
+        return f"trajectory {self.name} ({', '.join(o for o in opts if o)}; {self.duration:g} s)"
+
+
+@dataclass(frozen=True)
 class Plan:
     """What the mission needs from the flight file."""
     altitude: float
@@ -54,19 +77,25 @@ class Plan:
     landing_timeout_s: float
     on_position_lost: str = "stop"
     obstacle_radius: float = 0.15    # a dropped drone becomes an obstacle of this radius (m)
+    takeoff_traj: Choreo | None = None   # takeoff on a trajectory (takeoff_s is its duration)
+    land_traj: Choreo | None = None      # the planned landing on a trajectory
 
     @classmethod
     def from_flight(cls, flight) -> "Plan":
         spec = flight.spec
         s = spec.safety
-        return cls(spec.altitude_m, spec.takeoff_s, spec.hover_s, spec.land_s, flight.leader,
-                   s.landing_timeout_s, s.on_position_lost, s.min_separation_m)
+        up = flight.takeoff_traj
+        return cls(spec.altitude_m, up.duration if up else spec.takeoff_s, spec.hover_s, spec.land_s,
+                   flight.leader, s.landing_timeout_s, s.on_position_lost, s.min_separation_m,
+                   up, flight.land_traj)
 
 
 @dataclass
 class Commands:
     """What the fleet should send this tick (drone indices) and what happened (events)."""
     climb: float | None = None                         # takeoff: s since it began; stream the climb
+    takeoff_traj: list[int] = field(default_factory=list)  # start the takeoff trajectory
+    land_traj: list[int] = field(default_factory=list)     # notify-setpoint-stop + landing trajectory
     land: list[int] = field(default_factory=list)      # notify-setpoint-stop + high-level land
     stop: list[int] = field(default_factory=list)      # high-level stop: motors off
     estop: list[int] = field(default_factory=list)     # supervisor emergency stop
@@ -93,6 +122,8 @@ class Mission:
         self.z0: np.ndarray | None = None             # start heights and positions (first step)
         self.xy0: np.ndarray | None = None
         self.t_phase = self.t_flock = self.t_land = self.settle_until = None
+        self.t_takeoff = None
+        self.land_wait = plan.land_s                  # after the land command: motors off no sooner
         self._hover_leader = None
         self._interrupt_noted = False
 
@@ -112,15 +143,22 @@ class Mission:
 
     # ------------------------------------------------------------------ transitions
     def start(self, now: float) -> Commands:
-        """Take off: every drone climbs to the altitude in takeoff_s (streamed from the next step)."""
+        """Take off: every drone climbs to the altitude in takeoff_s (streamed from the next step),
+        or starts the takeoff trajectory now."""
         c = Commands()
         self.phase, self.t_phase = TAKEOFF, now
-        c.events.append((f"takeoff to {self.plan.altitude:g} m in {self.plan.takeoff_s:g} s", "info"))
+        self.t_takeoff = now
+        up = self.plan.takeoff_traj
+        if up is not None:
+            c.takeoff_traj = list(range(self.n))
+        how = f"on {up.describe()}" if up else f"in {self.plan.takeoff_s:g} s"
+        c.events.append((f"takeoff to {self.plan.altitude:g} m {how}", "info"))
         return c
 
     def land_all(self, why: str, level: str, now: float, code: int | None = None,
-                 c: Commands | None = None) -> Commands:
-        """Land every drone whose motors still run (no-op once landing)."""
+                 c: Commands | None = None, planned: bool = False) -> Commands:
+        """Land every drone whose motors still run (no-op once landing): on the landing trajectory
+        when `planned` and the flight has one, else the high-level land."""
         c = c if c is not None else Commands()
         if self.phase in (LAND, DONE):
             return c
@@ -129,8 +167,13 @@ class Mission:
         self.reason = self.reason or why
         self.phase, self.t_land = LAND, now
         c.climb = None
-        c.land.extend(int(i) for i in np.flatnonzero(~self.stopped))
-        c.events.append((f"landing all drones: {why}", level))
+        c.takeoff_traj = []
+        down = [int(i) for i in np.flatnonzero(~self.stopped)]
+        choreo = self.plan.land_traj if planned else None
+        (c.land_traj if choreo else c.land).extend(down)
+        self.land_wait = choreo.duration if choreo else self.plan.land_s
+        c.events.append((f"landing all drones: {why}" + (f" (on {choreo.describe()})" if choreo else ""),
+                         level))
         return c
 
     def emergency_stop(self, why: str, now: float, c: Commands | None = None) -> Commands:
@@ -213,7 +256,7 @@ class Mission:
         p = self.plan
         if self.phase != TAKEOFF:
             return
-        c.climb = now - self.t_phase
+        c.climb = None if p.takeoff_traj else now - self.t_phase
         if now - self.t_phase < p.takeoff_s + TAKEOFF_GRACE_S:
             return
         ok = self.active & np.isfinite(snap.pos).all(1)
@@ -244,7 +287,7 @@ class Mission:
             p_r, v_r = self._hover_leader, np.zeros(2)
         c.fly, c.leader = True, (np.asarray(p_r, float), np.asarray(v_r, float))
         if self.phase == HOVER and now - self.t_phase >= p.hover_s:
-            self.land_all("flight complete", "info", now, c=c)
+            self.land_all("flight complete", "info", now, c=c, planned=True)
         elif self.phase == SETTLE and now >= self.settle_until:
             lost = ", ".join(self.labels[i] for i in np.flatnonzero(~self.active))
             self.land_all(f"lost drone(s): {lost}", "error", now, c=c)
@@ -259,7 +302,7 @@ class Mission:
         newly = on_ground & ~self.landed & (now - self.t_land >= LAND_SETTLE_S)
         c.events.extend((f"{self.labels[i]} landed", "info") for i in np.flatnonzero(newly))
         self.landed |= newly
-        down = np.flatnonzero(self.landed & ~self.stopped & (now - self.t_land >= p.land_s))
+        down = np.flatnonzero(self.landed & ~self.stopped & (now - self.t_land >= self.land_wait))
         c.stop.extend(int(i) for i in down)
         self.stopped[down] = True
         if (self.stopped | snap.lost).all():

@@ -162,3 +162,11 @@ def arm(link, fleet, clock, stop) -> list[int]:
             break
         fleet.arm(todo)
     return todo
+
+
+def upload_trajectories(link, fleet, flight) -> dict:
+    """The flight's takeoff / landing trajectories into every drone's trajectory memory (in
+    parallel, one thread per drone); {uri: exception} for those that failed."""
+    if not flight.uploads:
+        return {}
+    return link.parallel(lambda scf, i: fleet.upload(i, flight.uploads), timeout=30.0)
