@@ -10,20 +10,31 @@ and then with the cache it filled (ratio side by side); then, with every drone s
 (incl. cflib's 10 Hz pings) per drone, log periods missed, packets lost, and CPU (whole process --
 cflib + sender + simulation -- and the simulation thread alone) as a percentage of one core. First,
 the flight model's cost per tick with the numba kernel and with its numpy reference, side by side.
+
+    .venv/bin/python tools/bench_radio.py --baseline /tmp/radio_base [--rounds 3]
+
+compares link opening only: this checkout's mock radio against the one in another checkout (e.g.
+`git worktree add /tmp/radio_base <commit>`), in child processes run alternately (baseline, this,
+baseline, ...; --rounds pairs of --repeat opens each), medians printed side by side.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+HERE = Path(__file__).resolve().parents[1]
+# --tree: the checkout whose crazyflock is measured (a child of --baseline); default this one
+_TREE = Path(sys.argv[sys.argv.index("--tree") + 1]).resolve() if "--tree" in sys.argv[:-1] else HERE
+sys.path.insert(0, str(_TREE))
 
 import cflib.crtp  # noqa: E402
 from cflib.crazyflie.log import LogConfig  # noqa: E402
@@ -31,6 +42,8 @@ from cflib.crazyflie.swarm import CachedCfFactory, Swarm  # noqa: E402
 
 from crazyflock.radio import MockRadio  # noqa: E402
 from crazyflock.radio.udp import SitlServer  # noqa: E402
+
+LINK_KEYS = ("cold_open", "cold_full", "warm_open", "warm_full")
 
 
 def cpu():
@@ -115,25 +128,41 @@ def stream(swarm, radio, uris, seconds, rate):
     return res, proc_pct, sim_pct, span
 
 
-def bench(label, radio, uris, args):
-    cold, warm = [], []
-    for _ in range(args.repeat):       # median of a few: the machine is shared
+def link_times(uris, repeat):
+    """Seconds to open the links (and until every param is read), with an empty TOC cache and then
+    with the cache it filled: a list of dicts (LINK_KEYS), one per repetition, and that cache. One
+    untimed open first, so cflib's and the mock's first-use costs are not in the first figure."""
+    swarm, _, _ = open_swarm(uris, tempfile.mkdtemp(prefix="bench_radio_toc_"))
+    swarm.close_links()
+    time.sleep(0.2)
+    runs = []
+    for _ in range(repeat):       # median of a few: the machine is shared
         cache = tempfile.mkdtemp(prefix="bench_radio_toc_")
-        swarm, o, f = open_swarm(uris, cache)
-        cold.append((o, f))
-        swarm.close_links()
-        time.sleep(0.2)
-        swarm, o, f = open_swarm(uris, cache)
-        warm.append((o, f))
-        swarm.close_links()
-        time.sleep(0.2)
-    med = lambda xs, k: statistics.median(x[k] for x in xs)  # noqa: E731
-    cold_open, cold_full, warm_open, warm_full = med(cold, 0), med(cold, 1), med(warm, 0), med(warm, 1)
+        row = {}
+        for kind in ("cold", "warm"):
+            swarm, row[kind + "_open"], row[kind + "_full"] = open_swarm(uris, cache)
+            swarm.close_links()
+            time.sleep(0.2)
+        runs.append(row)
+    return runs, cache
+
+
+def median_times(runs):
+    return {k: statistics.median(r[k] for r in runs) for k in LINK_KEYS}
+
+
+def print_link_times(label, n, repeat, m):
+    print(f"\n[{label}] {n} links, median of {repeat}   open_links (TOCs)   +params read")
+    print(f"  cold TOC cache      {m['cold_open']:8.3f} s   {m['cold_full']:8.3f} s")
+    print(f"  cached TOC          {m['warm_open']:8.3f} s   {m['warm_full']:8.3f} s")
+    print(f"  cold / cached       {m['cold_open'] / m['warm_open']:8.1f} x   "
+          f"{m['cold_full'] / m['warm_full']:8.1f} x")
+
+
+def bench(label, radio, uris, args):
+    runs, cache = link_times(uris, args.repeat)
+    print_link_times(label, len(uris), args.repeat, median_times(runs))
     swarm, _, _ = open_swarm(uris, cache)
-    print(f"\n[{label}] {len(uris)} links, median of {args.repeat}   open_links (TOCs)   +params read")
-    print(f"  cold TOC cache      {cold_open:8.3f} s   {cold_full:8.3f} s")
-    print(f"  cached TOC          {warm_open:8.3f} s   {warm_full:8.3f} s")
-    print(f"  cold / cached       {cold_open / warm_open:8.1f} x   {cold_full / warm_full:8.1f} x")
     res, proc_pct, sim_pct, span = stream(swarm, radio, uris, args.seconds, args.rate)
     swarm.close_links()
     print(f"  streaming {span:.1f} s: 6-float log @10 ms + velocity setpoints @{args.rate:g} Hz")
@@ -195,6 +224,74 @@ def free_base_port(n):
     raise RuntimeError("no free UDP ports")
 
 
+def make_radio(n):
+    radio = MockRadio(seed=0)
+    for i in range(n):
+        radio.add_drone(f"radio://0/80/2M/E7E7E7E7{i + 1:02X}", position=(0.5 * i, 0.0, 0.0))
+    return radio
+
+
+def links_only(args):
+    """Child of --baseline: link-opening runs of each transport as one JSON line."""
+    out = {}
+    radio = make_radio(args.n).install()
+    out["in-process driver"] = link_times(radio.uris(), args.repeat)[0]
+    radio.close()
+    if not args.no_udp:
+        radio = make_radio(args.n)
+        server = SitlServer(radio, base_port=free_base_port(args.n)).start()
+        out["UDP SITL"] = link_times(server.addresses, args.repeat)[0]
+        server.close()
+        radio.close()
+    print("LINKS " + json.dumps(out))
+    print("MODULE " + sys.modules[MockRadio.__module__].__file__)
+    return 0
+
+
+def compare(args):
+    """Link opening of --baseline's mock radio and this checkout's, alternated in child processes."""
+    base = Path(args.baseline).resolve()
+    if not (base / "crazyflock" / "radio").is_dir():
+        print(f"bench_radio: --baseline {base}: no crazyflock/radio there (a checkout is needed)",
+              file=sys.stderr)
+        return 2
+    trees = {"baseline": base, "this": HERE}
+    runs = {k: {} for k in trees}
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--links-only", "--n", str(args.n),
+           "--repeat", str(args.repeat)] + (["--no-udp"] if args.no_udp else [])
+    for _ in range(args.rounds):
+        for key, tree in trees.items():
+            res = subprocess.run(cmd + ["--tree", str(tree)], capture_output=True, text=True)
+            line = [x for x in res.stdout.splitlines() if x.startswith("LINKS ")]
+            if res.returncode != 0 or not line:
+                print(f"bench_radio: the {key} run ({tree}) failed:\n{res.stderr[-2000:]}", file=sys.stderr)
+                return 1
+            module = [x[7:] for x in res.stdout.splitlines() if x.startswith("MODULE ")]
+            if not module or not module[0].startswith(str(tree)):
+                print(f"bench_radio: the {key} run imported {module} instead of {tree}'s", file=sys.stderr)
+                return 1
+            for label, rows in json.loads(line[0][6:]).items():
+                runs[key].setdefault(label, []).extend(rows)
+    print(f"link opening, {args.n} links: medians of {args.rounds} x {args.repeat} opens per tree, "
+          f"alternated\n  baseline {base} ({git_rev(base)})\n  this     {HERE} ({git_rev(HERE)})")
+    names = {"cold_open": "open_links, cold TOC cache", "warm_open": "open_links, cached TOC",
+             "cold_full": "+ params read, cold", "warm_full": "+ params read, cached"}
+    for label in runs["this"]:
+        b, t = median_times(runs["baseline"][label]), median_times(runs["this"][label])
+        print(f"\n[{label}]                      baseline       this   this/baseline")
+        for k in ("cold_open", "warm_open", "cold_full", "warm_full"):
+            print(f"  {names[k]:28s} {b[k]:8.3f} s {t[k]:8.3f} s {t[k] / b[k]:8.2f}")
+    return 0
+
+
+def git_rev(tree):
+    res = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True,
+                         text=True)
+    dirty = subprocess.run(["git", "-C", str(tree), "status", "--porcelain", "--", "crazyflock"],
+                           capture_output=True, text=True).stdout.strip()
+    return (res.stdout.strip() or "?") + (" + uncommitted changes" if dirty else "")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=6)
@@ -202,23 +299,29 @@ def main(argv=None):
     ap.add_argument("--rate", type=float, default=100.0)
     ap.add_argument("--repeat", type=int, default=3, help="link-opening repetitions (median)")
     ap.add_argument("--no-udp", action="store_true", help="skip the UDP SITL transport")
+    ap.add_argument("--baseline", metavar="CHECKOUT",
+                    help="compare link opening with another checkout's mock radio (side by side)")
+    ap.add_argument("--rounds", type=int, default=3, help="--baseline: alternated child runs per tree")
+    ap.add_argument("--tree", help=argparse.SUPPRESS)          # read before the imports (above)
+    ap.add_argument("--links-only", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.n < 1 or args.repeat < 1 or args.rounds < 1:
+        print("bench_radio: --n, --repeat and --rounds must be >= 1", file=sys.stderr)
+        return 2
+    if args.baseline:
+        return compare(args)
     cflib.crtp.init_drivers()
+    if args.links_only:
+        return links_only(args)
     print(f"bench_radio: {args.n} drones, {os.cpu_count()} CPUs, python {sys.version.split()[0]}")
 
     bench_kernel(args.n)
-    radio = MockRadio(seed=0)
-    uris = [f"radio://0/80/2M/E7E7E7E7{i + 1:02X}" for i in range(args.n)]
-    for i, u in enumerate(uris):
-        radio.add_drone(u, position=(0.5 * i, 0.0, 0.0))
-    radio.install()
-    bench("in-process driver", radio, uris, args)
+    radio = make_radio(args.n).install()
+    bench("in-process driver", radio, radio.uris(), args)
     radio.close()
 
     if not args.no_udp:
-        radio = MockRadio(seed=0)
-        for i in range(args.n):
-            radio.add_drone(f"radio://0/80/2M/E7E7E7E7{i + 1:02X}", position=(0.5 * i, 0.0, 0.0))
+        radio = make_radio(args.n)
         server = SitlServer(radio, base_port=free_base_port(args.n)).start()
         bench("UDP SITL", radio, server.addresses, args)
         server.close()

@@ -3,9 +3,11 @@
 cflib walks `cflib.crtp.CLASSES` in order and keeps the first driver whose `connect` does not
 raise `WrongUriType`; `MockRadio.install()` puts a driver class bound to that radio first, so
 exactly the simulated URIs are served by their twins and every other URI falls through to the
-real drivers. Like the Crazyradio driver it asks cflib to resend unanswered requests
-(`needs_resending`), reports radio link statistics, and reports 'Too many packets lost' when
-the drone goes silent.
+real drivers. Like the Crazyradio driver it reports radio link statistics and 'Too many packets
+lost' when the drone goes silent, and it sets `needs_resending` as that driver does: off on a
+safelink (stock firmware negotiates one, so its link layer retries until each packet is acked and
+cflib starts no resend timer -- a thread per request), on for a drone with a loss fault, whose
+CRTP-level loss is that of a link without safelink, so cflib resends the requests it loses.
 """
 
 from __future__ import annotations
@@ -37,6 +39,7 @@ class MockDriver(CRTPDriver):
             raise Exception("Link already open!")
         self.uri = uri
         self.link_error_callback = link_error_callback
+        self.needs_resending = bool(drone.faults.uplink_loss or drone.faults.downlink_loss)
         # SimpleQueue (C): a put / get is one call, no Python-level Condition; 20 links at 100 Hz
         # put ~2400 packets/s from the simulation thread, each waking one cflib reader thread
         self.in_queue = queue.SimpleQueue()
@@ -48,7 +51,7 @@ class MockDriver(CRTPDriver):
 
         self._delivered = self._got = self._handled = 0
         self._link = self.radio.open_link(drone, deliver, link_error_callback,
-                                          radio_link_statistics_callback)
+                                          radio_link_statistics_callback, resends=self.needs_resending)
         # lockstep: quiet once cflib's reader thread came back for more after the last packet
         self._link.quiet = lambda: self._handled == self._delivered
 

@@ -70,11 +70,11 @@ def _lossy(header: int) -> bool:
 
 # Request / reply traffic cflib itself resends when its answer does not come (send_packet with an
 # expected reply): TOCs, param read / write, log settings, memories. A loss fault drops it too on a
-# link whose driver asks for that (the in-process one, as the Crazyradio driver); cflib's UdpDriver
-# does not, so there it is spared. The rest -- the link-service and platform version handshake,
-# param MISC writes, supervisor, console -- cflib sends once and waits for without a timer (a drop
-# hung the connect forever); over a Crazyradio the link layer retries it until it is acked, so no
-# loss fault drops it.
+# link whose driver asks for that (the in-process one asks on a drone with a loss fault, as the
+# Crazyradio driver does without safelink); cflib's UdpDriver does not, so there it is spared.
+# The rest -- the link-service and platform version handshake, param MISC writes, supervisor,
+# console -- cflib sends once and waits for without a timer (a drop hung the connect forever); over
+# a Crazyradio the link layer retries it until it is acked, so no loss fault drops it.
 def _resent(header: int) -> bool:
     port, ch = (header >> 4) & 0x0F, header & 0x03
     return port == 4 or (port == 2 and ch <= 2) or (port == 5 and ch <= 1)
