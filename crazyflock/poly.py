@@ -78,11 +78,12 @@ class PolyTrajectory:
     def state(self, t):
         """Position and velocity (T, 4) each at trajectory times t (T,); held at rest before the
         start and after the end (the planner's piecewise_eval)."""
-        t = np.clip(np.atleast_1d(np.asarray(t, float)), 0.0, self.duration)
+        t_in = np.atleast_1d(np.asarray(t, float))
+        t = np.clip(t_in, 0.0, self.duration)
         k = np.minimum(np.searchsorted(self._ends, t, side="left"), self.pieces - 1)
         start = np.where(k > 0, self._ends[np.maximum(k - 1, 0)], 0.0)
         p, v, _ = evaluate(self.coeffs[k], t - start)
-        v[(t <= 0.0) | (t >= self.duration)] = 0.0
+        v[(t_in < 0.0) | (t_in > self.duration)] = 0.0
         return p, v
 
     def flown(self, t, reversed: bool = False, timescale: float = 1.0):

@@ -456,8 +456,8 @@ def _too_fast(t, v, limit, what):
     speed = np.linalg.norm(v, axis=1)
     k = int(np.argmax(speed))
     if speed[k] >= limit:
-        return (f"{what} reaches {speed[k]:.2f} m/s at t = {t[k]:.2f} s; it must stay below "
-                f"safety.max_speed_mps ({limit:g}) (raise its timescale)")
+        return (f"{what} reaches {speed[k]:.2f} m/s at t = {t[k]:.2f} s, not below "
+                f"safety.max_speed_mps ({limit:g}): raise its timescale")
     return None
 
 
@@ -510,7 +510,7 @@ def _leader_traj_problems(spec, tr, p: Path, err) -> None:
             f"y [{lo[1]:g}, {hi[1]:g}]) at t = {t[k]:.2f} s, at ({pos[k, 0]:.2f}, {pos[k, 1]:.2f})")
     fast = _too_fast(t, vel[:, :2], s.max_speed_mps, "the leader")
     if fast:
-        err("leader.trajectory", f"{p}: {fast}, or the flock cannot follow")
+        err("leader.trajectory", f"{p}: {fast} (the flock must be able to follow)")
 
 
 def _takeoff_problems(spec, ch, tr, p: str, err) -> None:
