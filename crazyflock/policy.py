@@ -57,13 +57,38 @@ def _fmt_shape(shape) -> str:
     return "[" + ", ".join(str(d) for d in shape) + "]"
 
 
+THREADS_ENV = "CRAZYFLOCK_ORT_THREADS"
+
+
+def ort_threads(threads: int | None = None) -> int:
+    """ONNX Runtime intra-op threads of a closed-loop (sim / evaluation / DAgger) session:
+    `threads`, else $CRAZYFLOCK_ORT_THREADS, else 1. More threads only split each GEMM across
+    cores (outputs bit-identical, tests/test_policy.py); they pay off for the B x N rows of a
+    batch of episodes on a free core, not for one swarm's few rows (docs/notes/policy-speed.md)."""
+    raw = threads if threads is not None else os.environ.get(THREADS_ENV, "1")
+    try:
+        value = int(raw)
+    except (TypeError, ValueError):
+        value = 0
+    if value < 1:
+        where = "threads" if threads is not None else f"${THREADS_ENV}"
+        raise UserError(f"{where}: expected a whole number >= 1 of ONNX Runtime threads, "
+                        f"got {raw!r}")
+    return value
+
+
 def _open_session(path: Path, threads: int, model: bytes | None = None):
-    """An InferenceSession of `path` (or of the serialized `model`, `path` then only names it)."""
+    """An InferenceSession of `path` (or of the serialized `model`, `path` then only names it).
+    With threads > 1 the pool's workers sleep instead of spinning between runs: spinning threads
+    burn a shared CPU's cores between ticks (on this project's loaded 2-core VM a spinning
+    second thread made a D = 400 run ~2x slower, a sleeping one ~2x faster when a core was free)."""
     import onnxruntime as ort
 
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = max(int(threads), 1)
     opts.inter_op_num_threads = 1
+    if opts.intra_op_num_threads > 1:
+        opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
     opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     opts.log_severity_level = 3  # no ORT warnings on the console
@@ -409,8 +434,7 @@ class OnnxController(PolicyController):
                  message_dtype: str = "fp32"):
         super().__init__(loss, latency, message_dtype=message_dtype)
         self.path = Path(path)
-        threads = threads or int(os.environ.get("CRAZYFLOCK_ORT_THREADS", "1"))
-        self.session, self.metadata = load_session(self.path, threads=threads)
+        self.session, self.metadata = load_session(self.path, threads=ort_threads(threads))
         self.name = self.path.stem
 
     def make_backend(self):

@@ -295,6 +295,45 @@ def test_onnx_controller_runs_the_sim(tiny, capsys):
     assert rc == 0 and "tiny" in out and "completion C" in out
 
 
+def test_ort_threads_split_the_work_not_the_results():
+    """Two ONNX Runtime threads compute the shipped model's rows bit for bit as one does, at
+    row counts that split (a batch of episodes) and that do not (one swarm), so
+    CRAZYFLOCK_ORT_THREADS is a speed knob only; the second thread sleeps between runs."""
+    from crazyflock.policy import load_session
+
+    model = Path(__file__).resolve().parents[1] / "models" / "stgnn_l3.onnx"
+    if not model.is_file():
+        pytest.skip("models/stgnn_l3.onnx not shipped")
+    one, meta = load_session(model, threads=1)
+    two, _ = load_session(model, threads=2)
+    opts = two.get_session_options()
+    assert opts.intra_op_num_threads == 2
+    assert opts.get_session_config_entry("session.intra_op.allow_spinning") == "0"
+    rng = np.random.default_rng(3)
+    for d in (5, 400):
+        feed = {"obs": rng.normal(0, 1, (d, 18)), "memory": rng.normal(0, 1, (d, meta["memory_dim"])),
+                "inbox": rng.normal(0, 1, (d, 6, meta["message_dim"])),
+                "inbox_mask": (rng.random((d, 6)) < 0.7).astype(float)}
+        feed = {k: v.astype(np.float32) for k, v in feed.items()}
+        feed["memory"][:, :2] = 1.0                  # the temporal slots' valid flags
+        for a, b in zip(one.run(None, feed), two.run(None, feed)):
+            assert np.array_equal(a, b)
+
+
+def test_ort_threads_from_the_environment(tiny, monkeypatch, capsys):
+    """$CRAZYFLOCK_ORT_THREADS sets a sim's threads; a bad value is one line, exit 2."""
+    from crazyflock.policy import OnnxController, ort_threads
+
+    monkeypatch.setenv("CRAZYFLOCK_ORT_THREADS", "2")
+    assert ort_threads() == 2 and ort_threads(1) == 1
+    assert OnnxController(tiny).session.get_session_options().intra_op_num_threads == 2
+    for bad in ("two", "0", "-1", ""):
+        monkeypatch.setenv("CRAZYFLOCK_ORT_THREADS", bad)
+        err = _cli_error(capsys, ["sim", "--controller", str(tiny), "--n", "6", "--trials", "1",
+                                  "--steps", "2", "--no-progress"])
+        assert "$CRAZYFLOCK_ORT_THREADS: expected a whole number >= 1" in err and repr(bad) in err
+
+
 # ---- bad input: one clear line, non-zero exit ---------------------------------------------
 
 def _cli_error(capsys, argv):
@@ -458,3 +497,16 @@ def test_profile_policy_reports_op_shares():
     shares = {line.split()[0]: float(line.split()[-1].rstrip("%"))
               for line in res.stdout.splitlines() if line.endswith("%")}
     assert "Gemm" in shares and abs(sum(shares.values()) - 100.0) < 1.0, res.stdout
+
+
+def test_profile_policy_counts_gemm_multiply_adds(tiny):
+    """tools/profile_policy.py --flops (docs/notes/policy-speed.md quotes its counts) counts each
+    MatMul's multiply-adds per drone: the tiny graph's W1 (22 x 4), W2 and W3 (25 x 2, 25 x 3)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "profile_policy.py"
+    spec = importlib.util.spec_from_file_location("profile_policy", path)
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    assert tool.gemm_macs(tiny, drones=7, neighbours=3) == {"W1": 88, "W2": 50, "W3": 75}
+    assert tool.gemm_rate(rows=8, width=16, runs=5) > 0

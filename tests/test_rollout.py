@@ -180,15 +180,21 @@ def test_sim_backend_flag(folder):
 
 
 def test_bench_sim_policy_smoke():
-    """tools/bench_sim.py --policy runs a cell in a child process and prints its line."""
+    """tools/bench_sim.py --policy runs each cell in a child process, on this checkout at each
+    --threads and on a git revision's code side by side, and prints one line per row."""
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
     if not (root / "models" / "stgnn_l3.onnx").is_file():
         pytest.skip("models/stgnn_l3.onnx not shipped")
     r = subprocess.run([sys.executable, str(root / "tools" / "bench_sim.py"), "--policy", "--sizes",
-                        "6", "--trials", "1", "--steps", "5", "--repeat", "1", "--onnx-only"],
+                        "6", "--trials", "1", "--steps", "5", "--repeat", "1", "--onnx-only",
+                        "--threads", "1", "2", "--before", "HEAD"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    row = [line.split() for line in r.stdout.splitlines() if line.startswith("stgnn_l3.onnx")]
-    assert len(row) == 1 and row[0][1] == "6" and row[0][5] == "ort" and float(row[0][3]) > 0
+    rows = [line.split() for line in r.stdout.splitlines() if line.startswith("stgnn_l3.onnx")]
+    assert [row[:3] for row in rows] == [["stgnn_l3.onnx", "6", "1"], ["stgnn_l3.onnx", "6", "2"]]
+    for row in rows:        # this checkout and the baseline: rates > 0, backend, two ratios
+        assert row[6] == row[10] == "ort" and float(row[3]) > 0 and float(row[7]) > 0
+        assert row[-1].endswith("x") and row[-2].endswith("x")
+    assert "GEMM bound (stgnn_l3.onnx)" in r.stdout and "baseline: git HEAD" in r.stdout

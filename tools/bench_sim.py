@@ -1,7 +1,7 @@
-"""Closed-loop throughput: the expert world, and learned policies before / after a change.
+"""Closed-loop throughput: the expert world, and learned policies against the issue-11 baseline.
 
     .venv/bin/python tools/bench_sim.py [--quick]                      # expert + policies
-    .venv/bin/python tools/bench_sim.py --policy [--before REV]        # learned policies only
+    .venv/bin/python tools/bench_sim.py --policy [--threads 1 2]       # learned policies only
 
 Expert: the fused numba kernel vs a plain per-episode numpy loop, side by side in this one run.
 The plain loop steps one episode at a time with numpy over robots (as gym-flock steps an env:
@@ -12,12 +12,15 @@ N = 20 (B = 256) on 2 cores, >= 100x the plain loop.
 Learned policies: `crazyflock.evaluate.run_trials` of a model folder (`--model`, default
 models/stgnn_l3) and of its .onnx export at N = 20 / 50 / 100 (--trials episodes as one batch,
 --steps ticks, seed 0), robot-steps/s as `crazyflock sim` reports it (robots x ticks of running
-episodes per second of stepping) and per CPU second of the cell's process (one thread: on a
-shared machine the steadier figure); the best of --repeat runs. Each cell runs in its own
-process. `--before REV` runs every
-cell a second time on the code of git revision REV (`git archive REV`, imported instead of this
-checkout), interleaved cell by cell so that both see the same machine load, and prints the
-ratio: the before / after figure of a change, reproducible from its commit.
+episodes per second of stepping) and per CPU second of the cell's process (on a shared machine
+the steadier figure; it does not count a second thread's gain); the best of --repeat runs. Each
+cell runs in its own process, this checkout's with ONNX Runtime on each of --threads threads
+($CRAZYFLOCK_ORT_THREADS). Every cell also runs on the baseline -- the code of git revision
+--before (default BASELINE, the commit issue 11 was filed against: "today"), extracted with
+`git archive` and imported instead of this checkout, at its defaults (1 thread) -- interleaved
+cell by cell so that both see the same machine load, and the ratio is printed. First it prints
+the GEMM bound of the .onnx graph (tools/profile_policy.py --flops): the robot-steps per CPU
+second one core could reach if the policy were only its GEMMs.
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ def plain_loop(scenario, p0, v0, steps):
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZES = (20, 50, 100)
+BASELINE = "92cb609"     # the code issue 11 was filed against ("today": ~3.5e4 robot-steps/s)
 
 
 def policy_cell(spec: str, n: int, trials: int, steps: int) -> dict:
@@ -88,9 +92,11 @@ def best_of(runs: list[dict]) -> dict:
                 cpu_rate=max(r["cpu_rate"] for r in runs))
 
 
-def run_cell(spec, n, trials, steps, code: Path | None) -> dict:
-    """policy_cell in a fresh process, importing crazyflock from `code` (None: this checkout)."""
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+def run_cell(spec, n, trials, steps, code: Path | None, threads: int = 1) -> dict:
+    """policy_cell in a fresh process, importing crazyflock from `code` (None: this checkout)
+    with `threads` ONNX Runtime threads (the baseline always at its default, 1)."""
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
+               CRAZYFLOCK_ORT_THREADS=str(threads))
     if code is not None:
         env["PYTHONPATH"] = str(code)
     cmd = [sys.executable, __file__, "--cell", spec, str(n), str(trials), str(steps)]
@@ -111,36 +117,57 @@ def checkout(rev: str, where: Path) -> Path:
     return where
 
 
+def gemm_bound(onnx_path: Path, n: int, trials: int) -> str:
+    """tools/profile_policy.py's GEMM count and rate at this batch's rows, as one line."""
+    sys.path.insert(0, str(ROOT / "tools"))
+    from profile_policy import gemm_macs, gemm_rate
+
+    macs = sum(gemm_macs(onnx_path, n * trials).values())
+    rate = gemm_rate(rows=3 * n * trials)
+    return (f"GEMM bound ({onnx_path.name}): {macs / 1e3:.0f} k multiply-adds per robot step, "
+            f"{rate:.1f} GFLOP/s per CPU second (one [{3 * n * trials} x 128] x [128 x 128] Gemm, "
+            f"1 thread) -> at most {rate * 1e9 / (2 * macs):.3g} robot-steps per CPU second")
+
+
 def bench_policies(args) -> None:
     folder = Path(args.model)
     specs = [str(folder), str(folder.with_suffix(".onnx"))][1 if args.onnx_only else 0:]
-    print(f"learned policies: {args.trials} trials x {args.steps} ticks per cell, seed 0, "
-          f"1 thread, best of {args.repeat} runs per cell, load average "
-          f"{os.getloadavg()[0]:.2f} at start")
+    before_rev = None if args.before.lower() == "none" else args.before
+    print(f"learned policies: {args.trials} trials x {args.steps} ticks per cell, seed 0, best of "
+          f"{args.repeat} runs per cell, load average {os.getloadavg()[0]:.2f} at start")
     print("robot-steps/s: per second of stepping (wall, as crazyflock sim) and per CPU second "
           "of the process (robust to other processes' load)")
+    if folder.with_suffix(".onnx").is_file():
+        print(gemm_bound(folder.with_suffix(".onnx"), args.sizes[0], args.trials))
     with tempfile.TemporaryDirectory() as tmp:
-        before = checkout(args.before, Path(tmp)) if args.before else None
-        head = f"{'policy':<18}{'N':>4}{'wall':>10}{'cpu':>10}{'C':>6}  {'backend':<8}"
-        print(head + (f"{'before':>10}{'cpu':>10}{'C':>6}  {'backend':<8}{'wall':>7}{'cpu':>7}"
-                      if before else ""))
+        before = checkout(before_rev, Path(tmp)) if before_rev else None
+        head = f"{'policy':<18}{'N':>4}{'thr':>4}{'wall':>10}{'cpu':>10}{'C':>6}  {'backend':<8}"
+        if before:
+            print(f"baseline: git {before_rev} (1 thread), side by side; ratio = this / baseline")
+            head += f"{'baseline':>10}{'cpu':>10}{'C':>6}  {'backend':<8}{'wall':>7}{'cpu':>7}"
+        print(head)
         for n in args.sizes:
             for spec in specs:
-                olds, news = [], []
-                for _ in range(args.repeat):              # alternate: both see the same load
+                olds, news = [], {t: [] for t in args.threads}
+                for _ in range(args.repeat):              # alternate: all see the same load
                     if before:
                         olds.append(run_cell(spec, n, args.trials, args.steps, before))
-                    news.append(run_cell(spec, n, args.trials, args.steps, None))
-                new = best_of(news)
-                line = (f"{Path(spec).name:<18}{n:>4}{new['rate']:>10.3g}{new['cpu_rate']:>10.3g}"
-                        f"{new['completion']:>6.2f}  {new['backend']:<8}")
-                if before:
-                    old = best_of(olds)
-                    line += (f"{old['rate']:>10.3g}{old['cpu_rate']:>10.3g}"
-                             f"{old['completion']:>6.2f}  {old['backend']:<8}"
-                             f"{new['rate'] / old['rate']:>6.2f}x{new['cpu_rate'] / old['cpu_rate']:>6.2f}x")
-                print(line, flush=True)
+                    for t in args.threads:
+                        news[t].append(run_cell(spec, n, args.trials, args.steps, None, t))
+                old = best_of(olds) if before else None
+                for t in args.threads:
+                    print(cell_line(spec, n, t, best_of(news[t]), old), flush=True)
     print(f"load average at end {os.getloadavg()[0]:.2f}")
+
+
+def cell_line(spec: str, n: int, threads: int, new: dict, old: dict | None) -> str:
+    line = (f"{Path(spec).name:<18}{n:>4}{threads:>4}{new['rate']:>10.3g}{new['cpu_rate']:>10.3g}"
+            f"{new['completion']:>6.2f}  {new['backend']:<8}")
+    if old is not None:
+        line += (f"{old['rate']:>10.3g}{old['cpu_rate']:>10.3g}{old['completion']:>6.2f}  "
+                 f"{old['backend']:<8}{new['rate'] / old['rate']:>6.2f}x"
+                 f"{new['cpu_rate'] / old['cpu_rate']:>6.2f}x")
+    return line
 
 
 def bench_expert(args) -> None:
@@ -185,8 +212,11 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3, help="runs per cell, the best kept")
     ap.add_argument("--sizes", type=int, nargs="+", default=list(SIZES), help="swarm sizes N")
     ap.add_argument("--onnx-only", action="store_true", help="only the .onnx export")
-    ap.add_argument("--before", default=None, metavar="REV",
-                    help="also run every policy cell on the code of this git revision")
+    ap.add_argument("--before", default=BASELINE, metavar="REV",
+                    help=f"run every policy cell on the code of this git revision too (default "
+                         f"{BASELINE}, issue 11's baseline; 'none': skip)")
+    ap.add_argument("--threads", type=int, nargs="+", default=[1],
+                    help="ONNX Runtime threads of this checkout's cells, one row each (default 1)")
     args = ap.parse_args()
     args.steps = args.steps or (200 if args.quick else 600)
     if not args.policy:

@@ -25,7 +25,7 @@ import torch
 from crazyflock.errors import UserError
 from crazyflock.learn import checkpoint
 from crazyflock.policy import (INPUTS, OUTPUTS, OrtStep, PolicyController, load_session,
-                               precision_dtype)
+                               ort_threads, precision_dtype)
 
 BACKENDS = ("auto", "ort", "torch")
 ORT_TOLERANCE = 1e-4      # max |ORT - torch| on random inputs, as `crazyflock export`'s gate
@@ -98,10 +98,11 @@ class TorchController(PolicyController):
 
     def __init__(self, path, loss: float = 0.0, latency: int = 0, max_age: int = 5,
                  model=None, metadata=None, precision: str = "float32", backend: str = "auto",
-                 device=None):
+                 device=None, threads: int | None = None):
         """precision "float64" widens the weights and every tensor (and the radio's messages):
         the reference a float64 ONNX export is compared with in closed loop (docs/policy.md);
-        it always runs the torch backend. device: where TorchStep runs (default the model's)."""
+        it always runs the torch backend. device: where TorchStep runs (default the model's).
+        threads: the ort backend's intra-op threads (default $CRAZYFLOCK_ORT_THREADS, else 1)."""
         super().__init__(loss, latency, max_age)
         if backend not in BACKENDS:
             raise UserError(f"backend: expected one of {', '.join(BACKENDS)}, got {backend!r}")
@@ -118,6 +119,7 @@ class TorchController(PolicyController):
                              message_dim=model.message_dim, memory_dim=model.memory_dim,
                              dt=self.source.get("dt"), rc=self.source.get("rc"),
                              expert=self.source.get("expert"))
+        self.threads = ort_threads(threads)
         self.backend_name, self.backend_note = self._choose(backend, device)
 
     @classmethod
@@ -139,7 +141,7 @@ class TorchController(PolicyController):
         if self.precision != "float32":
             raise UserError("backend ort: float32 only (float64 is the torch reference)")
         try:
-            self._backend = ort_step(self.model, self.source, self.name)
+            self._backend = ort_step(self.model, self.source, self.name, threads=self.threads)
             return "ort", None
         except (ImportError, ValueError) as exc:
             if backend == "ort":
