@@ -377,6 +377,9 @@ def test_lockstep_flight_flies_the_uploaded_trajectories(tmp_path, model, monkey
         y = polyval(tau, ((0.0, 0.0, 0.25), (1.0, 1.0))[k])
         assert float(r["leader_x"]) == pytest.approx(x, abs=1e-3)
         assert float(r["leader_y"]) == pytest.approx(y, abs=1e-3)
+    # the log folder keeps the trajectories next to its flight.yaml: analyze reads it alone
+    assert (log / "up.csv").read_text() == (tmp_path / "up.csv").read_text()
+    assert main(["analyze", str(log), "--json"]) == 0
 
 
 def test_interrupt_during_a_trajectory_takeoff_lands_every_drone(tmp_path, model, monkeypatch):

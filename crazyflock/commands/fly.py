@@ -103,6 +103,9 @@ def run(args) -> int:
     except OSError as exc:
         return _print_errors(UserError(f"--log-dir: {log_dir}: cannot create ({exc.strerror})"))
     (log_dir / "flight.yaml").write_text(Path(args.flight).read_text())
+    for name in flight.copy_trajectories(log_dir):      # the log keeps the trajectories it flew
+        print(f"crazyflock fly: warning: {name}: outside the flight file's folder, not copied into "
+              "the flight log (`crazyflock analyze` of the log will not find it)", file=sys.stderr)
     import logging
 
     # cflib (and rerun) log warnings such as supervisor timeouts: into the flight log, not the console

@@ -233,7 +233,10 @@ class Flight:
         self.model_path, self.param_path = model_path, param_path
         self.frame = FrameMap(tuple(spec.frame.offset), spec.frame.scale)
         ld = spec.leader
-        trajs = trajs or {}
+        trajs = dict(trajs or {})
+        for key, name in self.trajectory_files().items():     # not read by load_flight (analyze)
+            if key not in trajs:
+                trajs[key] = _read_or_raise(path, f"{key}.trajectory", name)
         self.leader = (TrajectoryLeader(trajs["leader"], ld.timescale) if ld.trajectory else
                        LeaderPath(ld.start, ld.speed, ld.waypoints, ld.direction, ld.duration_s))
         # takeoff / landing choreography and what the preflight uploads: [(tid, PolyTrajectory)]
@@ -249,6 +252,27 @@ class Flight:
     @property
     def n(self) -> int:
         return len(self.spec.drones)
+
+    def trajectory_files(self) -> dict[str, str]:
+        """{'leader' | 'takeoff' | 'land': the trajectory file as the flight file names it}."""
+        sp = self.spec
+        named = {"leader": sp.leader.trajectory, "takeoff": sp.takeoff and sp.takeoff.trajectory,
+                 "land": sp.land and sp.land.trajectory}
+        return {k: v for k, v in named.items() if v}
+
+    def copy_trajectories(self, log_dir: Path) -> list[str]:
+        """Copy the trajectory files next to the log's flight.yaml, under the same relative names,
+        so the log folder is complete for `crazyflock analyze`; returns the names it cannot place
+        there (outside the flight file's folder). Absolute names need no copy."""
+        skipped = []
+        for name in sorted(set(self.trajectory_files().values())):
+            rel = Path(name)
+            if rel.is_absolute() or ".." in rel.parts:
+                skipped += [] if rel.is_absolute() else [name]
+                continue
+            (Path(log_dir) / rel).parent.mkdir(parents=True, exist_ok=True)
+            (Path(log_dir) / rel).write_bytes(_resolve(self.path.parent, name).read_bytes())
+        return skipped
 
     def params_for(self, i: int) -> dict:
         if self.params is None:
@@ -431,6 +455,15 @@ TRAJ_MEMORY_BYTES = 4096     # a stock Crazyflie 2.1's trajectory memory (31 pol
 SAMPLE_S = 0.01              # trajectories are checked at this step of flown time
 RISE_TOL_M = 0.05            # a takeoff must end (a landing start) this close to altitude_m
 MAX_TAKEOFF_S = 30.0         # as takeoff_s's limit
+
+
+def _read_or_raise(path: Path, field: str, name: str):
+    """A trajectory of a flight file not checked by load_flight (a flight log's copy)."""
+    lines = []
+    traj = _read_trajectory(path.parent, field, name, lambda f, m: lines.append(f"{path}:{f}: {m}"))
+    if traj is None:
+        raise FlightFileError(lines)
+    return traj
 
 
 def _read_trajectory(base: Path, field: str, name: str, err):
