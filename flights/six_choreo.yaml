@@ -34,7 +34,7 @@ takeoff:                      # start_trajectory on every drone (relative: from 
 hover_s: 2.0                  # hover after the leader's trajectory ends, then land
 land:                         # the planned landing; any other landing is the high-level land
   trajectory: trajectories/rise.csv
-  reversed: true              # the takeoff flown backwards: down to the floor
+  reverse: true               # the takeoff flown backwards: down to the floor
 land_s: 2.5                   # the high-level land (interrupt, safety, lost drone)
 
 model: ../models/stgnn_l3.onnx

@@ -107,7 +107,7 @@ def _land(rows, **kw):
 def _both(d, tmp):
     """Take off on RISE, land on the same file reversed."""
     _takeoff(RISE)(d, tmp)
-    d["land"] = {"trajectory": d["takeoff"]["trajectory"], "reversed": True}
+    d["land"] = {"trajectory": d["takeoff"]["trajectory"], "reverse": True}
 
 
 CASES = [
@@ -300,7 +300,7 @@ def small_flight(tmp_path, model) -> Path:
                        leader={"trajectory": "lead.csv", "timescale": 2.0}, hover_s=1.0)
     spec = yaml.safe_load(path.read_text())
     spec.pop("takeoff_s")
-    spec.update(takeoff={"trajectory": "up.csv"}, land={"trajectory": "up.csv", "reversed": True},
+    spec.update(takeoff={"trajectory": "up.csv"}, land={"trajectory": "up.csv", "reverse": True},
                 obstacles=[], arena={"min": [-2.5, -2.0, 0.0], "max": [2.5, 3.0, 1.6]})
     spec["leader"] = {"trajectory": "lead.csv", "timescale": 2.0}
     path.write_text(yaml.safe_dump(spec, sort_keys=False))

@@ -105,7 +105,7 @@ class Choreography(_Strict):
     (start_trajectory's options, as Crazyswarm2's startTrajectory: relative by default)."""
     trajectory: str = Field(description="Crazyswarm poly CSV (uav_trajectories format)")
     timescale: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=10.0)] = 1.0
-    reversed: bool = False
+    reverse: bool = False            # Crazyswarm2 startTrajectory(reverse=...): flown backwards
     relative: bool = True
 
 
@@ -300,7 +300,7 @@ def _choreography(spec, trajs: dict):
             ids[ch.trajectory] = len(uploads) + 1
             uploads.append((ids[ch.trajectory], trajs[key]))
         out.append(Choreo(Path(ch.trajectory).name, ids[ch.trajectory],
-                          trajs[key].duration * ch.timescale, ch.timescale, ch.relative, ch.reversed))
+                          trajs[key].duration * ch.timescale, ch.timescale, ch.relative, ch.reverse))
     return uploads, *out
 
 
@@ -556,7 +556,7 @@ def _takeoff_problems(spec, ch, tr, p: str, err) -> None:
         err("takeoff.trajectory", f"{p}: flies {tr.duration * ch.timescale:g} s (x timescale); "
             f"a takeoff takes at most {MAX_TAKEOFF_S:g} s")
         return
-    t, pos, vel = _flown(tr, ch.timescale, ch.reversed)
+    t, pos, vel = _flown(tr, ch.timescale, ch.reverse)
     starts = np.array([[*d.start, 0.0] for d in spec.drones])
     if ch.relative:
         paths = starts[:, None, :] + (pos[None, :, :3] - pos[0, :3])      # (N, T, 3)
@@ -607,7 +607,7 @@ def _land_problems(spec, ch, tr, p: str, err) -> None:
     s = spec.safety
     if not ch.relative:
         err("land.relative", "must be true: a landing starts wherever each drone hovers")
-    t, pos, vel = _flown(tr, ch.timescale, ch.reversed)
+    t, pos, vel = _flown(tr, ch.timescale, ch.reverse)
     drop = pos[0, 2] - pos[-1, 2]
     if abs(drop - spec.altitude_m) > RISE_TOL_M:
         err("land.trajectory", f"{p}: descends {drop:.2f} m; it must descend altitude_m "
