@@ -153,6 +153,9 @@ CASES = [
     ("takeoff too fast", _takeoff(RISE, timescale=0.5),
      "takeoff.trajectory: {tmp}/up.csv: the takeoff reaches 0.93 m/s at t = 0.67 s, not below "
      "safety.max_speed_mps (0.8): raise its timescale"),
+    ("takeoff turns the drones", _takeoff([row(2.0, x=RISE_X, z=RISE_Z, yaw=(0.0, 0.1))]),
+     "takeoff.trajectory: {tmp}/up.csv: its yaw (absolute, as start_trajectory flies it) is 11.5 deg "
+     "at t = 2.00 s, 11.5 deg from drones[0].yaw_deg (0); keep it within 5 deg"),
     ("absolute landing", lambda d, tmp: (_both(d, tmp), d["land"].update(relative=False)),
      "land.relative: must be true: a landing starts wherever each drone hovers"),
     ("landing that does not come down", _land(RISE),

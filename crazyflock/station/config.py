@@ -455,6 +455,7 @@ TRAJ_MEMORY_BYTES = 4096     # a stock Crazyflie 2.1's trajectory memory (31 pol
 SAMPLE_S = 0.01              # trajectories are checked at this step of flown time
 RISE_TOL_M = 0.05            # a takeoff must end (a landing start) this close to altitude_m
 MAX_TAKEOFF_S = 30.0         # as takeoff_s's limit
+YAW_TOL_DEG = 5.0            # a choreography's (absolute) yaw this close to every drone's yaw_deg
 
 
 def _read_or_raise(path: Path, field: str, name: str):
@@ -577,9 +578,23 @@ def _takeoff_problems(spec, ch, tr, p: str, err) -> None:
             err("takeoff.trajectory", f"{p}: ends at z = {pos[-1, 2]:.2f} m; it must end at "
                 f"altitude_m ({spec.altitude_m:g} m) within {RISE_TOL_M:g} m")
     _path_problems(spec, paths, t, "takeoff.trajectory", p, err)
+    _yaw_problems(spec, t, pos[:, 3], "takeoff.trajectory", p, err)
     fast = _too_fast(t, vel[:, :3], s.max_speed_mps, "the takeoff")
     if fast:
         err("takeoff.trajectory", f"{p}: {fast}")
+
+
+def _yaw_problems(spec, t, yaw_rad, field, p, err) -> None:
+    """start_trajectory's yaw is absolute (relative_position shifts x, y, z only): it must stay
+    within YAW_TOL_DEG of every drone's yaw_deg, or the drones turn to it."""
+    for i, d in enumerate(spec.drones):
+        off = np.abs((np.degrees(yaw_rad) - d.yaw_deg + 180.0) % 360.0 - 180.0)
+        k = int(np.argmax(off))
+        if off[k] > YAW_TOL_DEG:
+            err(field, f"{p}: its yaw (absolute, as start_trajectory flies it) is "
+                f"{np.degrees(yaw_rad[k]):.1f} deg at t = {t[k]:.2f} s, {off[k]:.1f} deg from "
+                f"drones[{i}].yaw_deg ({d.yaw_deg:g}); keep it within {YAW_TOL_DEG:g} deg")
+            return
 
 
 def _path_problems(spec, paths, t, field, p, err) -> None:
@@ -615,6 +630,7 @@ def _land_problems(spec, ch, tr, p: str, err) -> None:
     if t[-1] >= s.landing_timeout_s:
         err("land.trajectory", f"{p}: flies {t[-1]:g} s (x timescale), not below "
             f"safety.landing_timeout_s ({s.landing_timeout_s:g})")
+    _yaw_problems(spec, t, pos[:, 3], "land.trajectory", p, err)
     fast = _too_fast(t, vel[:, :3], s.max_speed_mps, "the landing")
     if fast:
         err("land.trajectory", f"{p}: {fast}")
