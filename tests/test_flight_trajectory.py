@@ -434,3 +434,21 @@ def test_interrupt_during_a_trajectory_takeoff_lands_every_drone(tmp_path, model
         assert max(r["pos"][2] for r in truth.rows[u]) < 0.5
         last = truth.rows[u][-1]
         assert last["pos"][2] < 0.03 and not last["motors_on"] and not last["crashed"], (u, last)
+
+
+def test_failed_upload_stops_before_arming(tmp_path, model, monkeypatch):
+    """A trajectory memory write that fails (cflib's write_data_sync says False) stops the flight
+    in preflight: exit 3, never armed, nothing took off."""
+    from cflib.crazyflie.mem import TrajectoryMemory
+
+    monkeypatch.setenv("CRAZYFLOCK_TOC_CACHE", str(tmp_path / "toc"))
+    monkeypatch.setattr(TrajectoryMemory, "write_data_sync", lambda self, start_addr=0: False)
+    log = tmp_path / "log"
+    code = main(["fly", str(small_flight(tmp_path, model)), "--dry-run", "--lockstep",
+                 "--no-rerun-save", "--log-dir", str(log)])
+    s = json.loads((log / "summary.json").read_text())
+    texts = [e["text"] for e in s["events"]]
+    assert code == 3 and not s["took_off"]
+    assert s["reason"] == "trajectory upload failed for 3 of 3 drones: nothing flew"
+    assert f"cf01 ({URIS[0]}): trajectory upload: trajectory memory write failed" in texts
+    assert not any(t.startswith(("armed", "takeoff")) for t in texts)
