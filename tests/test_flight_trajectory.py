@@ -246,6 +246,33 @@ def test_planned_landing_flies_the_landing_trajectory():
     assert c.stop == [0, 1] and c.done
 
 
+def test_a_landing_path_off_the_arena_or_into_a_post_lands_straight_down():
+    """The landing trajectory goes 0.2 m in +x: from x = 0.5 it would cross the fence at x = 0.6,
+    from (-1, 0) it would pass 0.05 m from a post at (-0.7, 0) of radius 0.05 (keep 0.1 clear);
+    only the drone at (0, 0.5) flies it."""
+    from crazyflock.station.leader import LeaderPath
+
+    xs = np.linspace(0.0, 0.2, 11)
+    plan = mi.Plan(altitude=0.5, takeoff_s=2.0, hover_s=0.0, land_s=1.5,
+                   leader=LeaderPath((0.0, 0.0), 1.0, [(0.1, 0.0)]), landing_timeout_s=6.0,
+                   obstacle_radius=0.2, land_traj=DOWN, land_xy=np.column_stack([xs, 0 * xs]),
+                   arena_xy=((-2.0, -2.0), (0.6, 2.0)), posts=np.array([[-0.7, 0.0, 0.05]]))
+    m = mi.Mission(3, ["a", "b", "c"], plan)
+    m.start(0.0)
+    pos = np.array([[0.5, 0.0, 0.5], [-1.0, 0.0, 0.5], [0.0, 0.5, 0.5]])
+    s3 = Snapshot(pos=pos, vel=np.zeros((3, 3)), age=np.full(3, 0.01), vbat=np.full(3, 4.0),
+                  var=np.full(3, 1e-5), bs_active=np.full(3, 2), lq=np.full(3, 100.0),
+                  lost=np.zeros(3, bool))
+    m.step(s3, [], 2.3)                            # flock; the leader is done at 0.1 s
+    c = m.step(s3, [], 2.5)                        # hover_s 0: the planned landing at once
+    assert m.phase == mi.LAND and c.land_traj == [2] and c.land == [0, 1]
+    ev = " | ".join(t for t, _ in c.events)
+    assert "a: its landing trajectory from (0.50, 0.00) would leave the arena" in ev
+    assert "b: its landing trajectory from (-1.00, 0.00) would pass within 0.1 m of the obstacle " \
+           "at (-0.7, 0)" in ev
+    assert m.land_wait == 2.0                      # the trajectory's time (longer than land_s)
+
+
 def test_interrupt_during_a_trajectory_takeoff_lands_high_level():
     from crazyflock.station.safety import Finding
 

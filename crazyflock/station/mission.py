@@ -43,6 +43,7 @@ TAKEOFF_GRACE_S = 0.3    # after takeoff_s, before the altitude is checked
 TAKEOFF_GIVE_UP_S = 3.0  # after takeoff_s: still not at altitude -> land
 LAND_SETTLE_S = 0.2      # a drone counts as landed no sooner than this after the land command
 BLIND_EXTRA_S = 1.0      # a dropped drone's motors stop land_s + this after its land command
+LAND_PATH_S = 0.02       # a landing trajectory's path is checked at this step of its time
 
 TAKEOFF, FLOCK, HOVER, SETTLE, LAND, DONE = "takeoff", "flock", "hover", "settle", "land", "done"
 POLICY_PHASES = (FLOCK, HOVER, SETTLE)       # the policy runs and setpoints stream
@@ -66,6 +67,21 @@ class Choreo:
         return f"trajectory {self.name} ({', '.join(o for o in opts if o)}; {self.duration:g} s)"
 
 
+def landing_path_problem(xy, path, arena_xy, posts, clearance) -> str | None:
+    """Why a landing path (K, 2), relative to its start, is unsafe from xy (2,), or None: it
+    leaves the arena's x, y box or passes closer than `clearance` to an obstacle's edge."""
+    if not np.isfinite(xy).all():
+        return "cannot be checked (no position)"
+    q = np.asarray(xy, float) + path
+    at = f"from ({xy[0]:.2f}, {xy[1]:.2f})"
+    if arena_xy is not None and ((q < np.array(arena_xy[0])) | (q > np.array(arena_xy[1]))).any():
+        return f"{at} would leave the arena"
+    for cx, cy, r in posts:
+        if (np.hypot(q[:, 0] - cx, q[:, 1] - cy) - r < clearance).any():
+            return f"{at} would pass within {clearance:g} m of the obstacle at ({cx:g}, {cy:g})"
+    return None
+
+
 @dataclass(frozen=True)
 class Plan:
     """What the mission needs from the flight file."""
@@ -79,15 +95,24 @@ class Plan:
     obstacle_radius: float = 0.15    # a dropped drone becomes an obstacle of this radius (m)
     takeoff_traj: Choreo | None = None   # takeoff on a trajectory (takeoff_s is its duration)
     land_traj: Choreo | None = None      # the planned landing on a trajectory
+    land_xy: np.ndarray | None = None    # (K, 2) its x, y path relative to where it starts
+    arena_xy: tuple | None = None        # ((x, y) min, (x, y) max): a landing path must stay inside
+    posts: np.ndarray | None = None      # (M, 3) world x, y, r it must keep obstacle_radius / 2 from
 
     @classmethod
     def from_flight(cls, flight) -> "Plan":
         spec = flight.spec
         s = spec.safety
-        up = flight.takeoff_traj
+        up, down = flight.takeoff_traj, flight.land_traj
+        land_xy = None
+        if down is not None:
+            t = np.append(np.arange(0.0, down.duration, LAND_PATH_S), down.duration)
+            p = dict(flight.uploads)[down.tid].flown(t, down.reversed, down.timescale)[0][:, :2]
+            land_xy = p - p[0]
         return cls(spec.altitude_m, up.duration if up else spec.takeoff_s, spec.hover_s, spec.land_s,
                    flight.leader, s.landing_timeout_s, s.on_position_lost, s.min_separation_m,
-                   up, flight.land_traj)
+                   up, down, land_xy, (tuple(spec.arena.min[:2]), tuple(spec.arena.max[:2])),
+                   flight.obstacles)
 
 
 @dataclass
@@ -126,6 +151,7 @@ class Mission:
         self.land_wait = plan.land_s                  # after the land command: motors off no sooner
         self._hover_leader = None
         self._interrupt_noted = False
+        self._pos = np.full((n, 3), np.nan)           # the last snapshot's positions
 
     # ------------------------------------------------------------------ views
     @property
@@ -158,7 +184,8 @@ class Mission:
     def land_all(self, why: str, level: str, now: float, code: int | None = None,
                  c: Commands | None = None, planned: bool = False) -> Commands:
         """Land every drone whose motors still run (no-op once landing): on the landing trajectory
-        when `planned` and the flight has one, else the high-level land."""
+        when `planned` and the flight has one (but the high-level land for a drone whose landing
+        path from where it is would leave the arena or graze a post), else the high-level land."""
         c = c if c is not None else Commands()
         if self.phase in (LAND, DONE):
             return c
@@ -170,11 +197,30 @@ class Mission:
         c.takeoff_traj = []
         down = [int(i) for i in np.flatnonzero(~self.stopped)]
         choreo = self.plan.land_traj if planned else None
-        (c.land_traj if choreo else c.land).extend(down)
-        self.land_wait = choreo.duration if choreo else self.plan.land_s
         c.events.append((f"landing all drones: {why}" + (f" (on {choreo.describe()})" if choreo else ""),
                          level))
+        straight = self._blocked_landings(down, c) if choreo else down
+        c.land.extend(straight)
+        c.land_traj.extend(i for i in down if i not in straight)
+        self.land_wait = max(choreo.duration if c.land_traj else 0.0, self.plan.land_s if straight else 0.0)
         return c
+
+    def _blocked_landings(self, idx, c: Commands) -> list[int]:
+        """Drones whose landing trajectory, started where they are, would leave the arena or pass
+        closer than obstacle_radius / 2 to a post (or a lost drone): they land straight down."""
+        p = self.plan
+        if p.land_xy is None:
+            return []
+        posts = np.vstack([p.posts if p.posts is not None else np.zeros((0, 3)), self.lost_obstacles])
+        out = []
+        for i in idx:                     # once per flight, at the landing
+            why = landing_path_problem(self._pos[i, :2], p.land_xy, p.arena_xy, posts,
+                                       p.obstacle_radius / 2)
+            if why:
+                out.append(i)
+                c.events.append((f"{self.labels[i]}: its landing trajectory {why}: high-level land "
+                                 "straight down instead", "warning"))
+        return out
 
     def emergency_stop(self, why: str, now: float, c: Commands | None = None) -> Commands:
         """Motors off on every drone, at once; the mission is over."""
@@ -193,6 +239,7 @@ class Mission:
         if self.phase == DONE:
             c.done = True
             return c
+        self._pos = snap.pos
         if self.z0 is None:
             self.z0 = np.where(np.isfinite(snap.pos[:, 2]), snap.pos[:, 2], 0.0)
             self.xy0 = np.where(np.isfinite(snap.pos[:, :2]), snap.pos[:, :2], 0.0)
