@@ -165,6 +165,41 @@ def test_ort_and_torch_backends_agree(folder):
     assert TorchController(folder, precision="float64").backend_name == "torch"
 
 
+def _load_tool(name):
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "tools" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_diagnostic_tools_fly_the_one_rollout(crashy):
+    """tools/collision_kinds.py and tools/label_saturation.py fly through crazyflock.rollout:
+    the collisions they report are the rollout's (tick and episode), saturation is counted over
+    exactly the live robot-ticks, and the recorded states are the rollout's trajectory."""
+    from crazyflock.control.expert import ExpertGains
+    from crazyflock.rollout import rollout
+
+    long = training_scenario(6, steps=3000)
+    ref = rollout(long, 4, 2, TorchController(crashy, backend="torch"), record=True)
+    assert (ref.world.collided_at > 0).all()                 # all four collide early
+    events, hit, total = _load_tool("collision_kinds").fly(
+        long, TorchController(crashy, backend="torch"), 4, 2, ExpertGains(), detail=True)
+    assert sorted((b, t) for b, t, *_ in events) == [(b, int(ref.world.collided_at[b]))
+                                                      for b in range(4)]
+    assert all(kind in ("pair", "obstacle") and len(hist) == min(50, t)
+               for _, t, kind, _, _, hist in events)
+    assert total == 2 * 6 * int(ref.world.collided_at.sum()) and 0 <= hit <= total
+    states = _load_tool("label_saturation").visited_states(
+        TorchController(crashy, backend="torch"), 6, 4, 2, every=7, steps=3000)
+    ticks = np.arange(0, ref.world.collided_at.max(), 7)     # while an episode was running
+    np.testing.assert_array_equal(states["p"], ref.traj[ticks])
+    np.testing.assert_array_equal(states["alive"], ticks[:, None] < ref.world.collided_at)
+
+
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "crazyflock.cli", *args], capture_output=True,
                           text=True, timeout=300)

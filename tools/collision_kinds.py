@@ -9,7 +9,8 @@ states the controller visits. A diagnostic for docs/learning.md.
 Saturated: a component of the expert's raw action beyond the world's +-umax clip, so the label
 says "full thrust" and nothing about how much. Counted over live robots and ticks, with the gains
 the controller was trained with (its metadata; the expert's own for --controller expert) or
---expert-gains NAME. tools/label_saturation.py compares gain sets.
+--expert-gains NAME. tools/label_saturation.py compares gain sets. The episodes are flown by the
+one closed loop, `crazyflock.rollout.rollout` (as `crazyflock sim`).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ import numpy as np
 from crazyflock.control.expert import (GAIN_SETS, expert_action, gain_set, gain_set_name, saturation,
                                        trained_gains)
 from crazyflock.evaluate import make_controller
-from crazyflock.world.batch import World
+from crazyflock.rollout import rollout
 from crazyflock.world.scenario import training_scenario
 from crazyflock.world.termination import min_pair_distance
 
@@ -54,6 +55,35 @@ def _detail(hist, b, i, j, rc):
                   f"closing {closing:+.2f} m/s, u {np.round(u[k], 1)}, expert {np.round(ue[k], 1)}")
 
 
+def fly(sc, ctrl, trials: int, seed: int, gains, detail: bool):
+    """Roll out `ctrl`; returns (collision events, saturated label components, counted ones).
+    An event: (episode, tick, "pair" | "obstacle", closest pair i, j, the ticks before it)."""
+    events, hist = [], deque(maxlen=max(BACK))
+    seen = {}                                     # "alive": alive when last looked at
+    counts = [0, 0]
+
+    def collisions(world, t):
+        """Episodes that collided in the step to tick t (a collided episode is frozen)."""
+        for b in np.flatnonzero(seen.get("alive", world.alive) & ~world.alive):
+            pair = min_pair_distance(world.p[b:b + 1])[0] < sc.min_dist
+            events.append((int(b), t, "pair" if pair else "obstacle", *_pair(world.p[b]),
+                           list(hist)))
+        seen["alive"] = world.alive.copy()
+
+    def on_tick(t, world, p_r, v_r, u, u_e, live):
+        collisions(world, t)
+        raw = expert_action(world.p, world.v, p_r, v_r, world.obstacles, sc.rc, gains, umax=None)
+        hit, total = saturation(raw, world.alive, sc.umax)
+        counts[0], counts[1] = counts[0] + hit, counts[1] + total
+        if detail:
+            hist.append((world.p.copy(), world.v.copy(), p_r.copy(), u,
+                         np.clip(raw, -sc.umax, sc.umax)))
+
+    res = rollout(sc, trials, seed, ctrl, gains=gains, on_tick=on_tick)
+    collisions(res.world, res.ticks)
+    return events, counts[0], counts[1]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--controller", default="models/stgnn_l3.onnx")
@@ -65,28 +95,10 @@ def main() -> None:
                     help="label with this gain set (default: the controller's own)")
     a = ap.parse_args()
     sc = training_scenario(a.n)
-    world, ctrl = World(sc, a.trials, seed=a.seed), make_controller(a.controller)
+    ctrl = make_controller(a.controller)
     gains = (gain_set(a.expert_gains) if a.expert_gains else
              getattr(ctrl, "gains", None) or trained_gains(getattr(ctrl, "metadata", None)))
-    ctrl.reset(sc, a.trials, a.seed)
-    events, hist = [], deque(maxlen=max(BACK))
-    saturated = counted = 0
-    for t in range(sc.steps):
-        p_r, v_r = world.leader()
-        was_alive = world.alive.copy()
-        u = np.clip(np.asarray(ctrl(world.p, world.v, p_r, v_r, world.obstacles)),
-                    -sc.umax, sc.umax)
-        ue = expert_action(world.p, world.v, p_r, v_r, world.obstacles, sc.rc, gains, umax=None)
-        hit, total = saturation(ue, was_alive, sc.umax)
-        saturated, counted = saturated + hit, counted + total
-        if a.detail:
-            hist.append((world.p.copy(), world.v.copy(), p_r.copy(), u,
-                         np.clip(ue, -sc.umax, sc.umax)))
-        world.step(u)
-        for b in np.flatnonzero(was_alive & ~world.alive):
-            pair = min_pair_distance(world.p[b:b + 1])[0] < sc.min_dist
-            events.append((int(b), t + 1, "pair" if pair else "obstacle", *_pair(world.p[b]),
-                           list(hist)))
+    events, saturated, counted = fly(sc, ctrl, a.trials, a.seed, gains, a.detail)
     print(f"{a.controller}: N={a.n}, {a.trials} trials, seed {a.seed}, {sc.steps} ticks: "
           f"{len(events)} collided; expert label ({gain_set_name(gains) or gains}) saturated "
           f"(|u*| > {sc.umax:g}) in {saturated / max(counted, 1):.0%} of components on the "

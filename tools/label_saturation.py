@@ -39,7 +39,7 @@ sys.path.insert(0, str(ROOT))
 from crazyflock.control.expert import (  # noqa: E402
     GAIN_SETS, ExpertController, ExpertGains, expert_action, gain_set_name, saturation)
 from crazyflock.evaluate import make_controller, run_trials  # noqa: E402
-from crazyflock.world.batch import World  # noqa: E402
+from crazyflock.rollout import rollout  # noqa: E402
 from crazyflock.world.scenario import training_scenario  # noqa: E402
 
 PAPER_TAU = {20: 0.97, 30: 1.17, 40: 1.29, 50: 1.39}
@@ -66,28 +66,23 @@ def label(gains: ExpertGains) -> str:
 
 
 def visited_states(controller, n: int, trials: int, seed: int, every: int, steps=None) -> dict:
-    """Fly `controller` ("expert" needs gains: an ExpertGains, flown tick by tick in the numba
-    law) in the training scenario at N = n; keep p, v, leader and the live mask every `every`-th
-    tick, stacked as `(T', B, ...)`."""
+    """Fly `controller` (an ExpertGains: the expert with those gains) in the training scenario at
+    N = n through the one closed loop (`crazyflock.rollout.rollout`, as `crazyflock sim`); keep
+    p, v, leader and the alive mask every `every`-th tick while an episode is running, stacked as
+    `(T', B, ...)`. Collided episodes skip the policy, so once one has, the others' GEMMs run on
+    fewer rows and round differently from a loop that ran every row: the flight is the same to
+    float rounding, which the flock's dynamics amplify (docs/notes/policy-speed.md)."""
     sc = training_scenario(n, steps)
-    world = World(sc, trials, seed)
     gains = controller if isinstance(controller, ExpertGains) else None
-    if gains is None:
-        controller.reset(sc, trials, seed)
     keep = {k: [] for k in ("p", "v", "p_r", "v_r", "alive")}
-    for t in range(sc.steps):
-        p_r, v_r = world.leader()
-        if t % every == 0:
+
+    def on_tick(t, world, p_r, v_r, u, u_e, live):
+        if t % every == 0 and (t == 0 or world.alive.any()):
             for k, x in zip(keep, (world.p, world.v, p_r, v_r, world.alive)):
                 keep[k].append(np.array(x))
-        if gains is not None:
-            u = expert_action(world.p, world.v, p_r, v_r, world.obstacles, sc.rc, gains,
-                              sc.umax, backend="numba")
-        else:
-            u = np.asarray(controller(world.p, world.v, p_r, v_r, world.obstacles))
-        world.step(np.clip(u, -sc.umax, sc.umax))
-        if not world.alive.any():
-            break
+
+    rollout(sc, trials, seed, None if gains is not None else controller,
+            gains=gains if gains is not None else ExpertGains(), on_tick=on_tick)
     out = {k: np.stack(x) for k, x in keep.items()}
     out["scenario"] = sc
     return out
@@ -142,10 +137,12 @@ def saturation_table(gain_list, policy, policy_states, own_sizes, trials, seed, 
 
 
 def _cache_tag(policy, n, trials, seed, every, steps) -> str:
-    """What a cached recording depends on: the policy file's bytes and the run's settings."""
+    """What a cached recording depends on: the policy file's bytes, the run's settings and the
+    loop that flew it (recordings of the former hand-written loop are not reused: once an
+    episode of the batch has collided it rounded differently, see `visited_states`)."""
     digest = hashlib.sha256(Path(policy).read_bytes()).hexdigest()[:16]
     return json.dumps(dict(policy=digest, n=n, trials=trials, seed=seed, every=every,
-                           steps=steps), sort_keys=True)
+                           steps=steps, loop="crazyflock.rollout"), sort_keys=True)
 
 
 def _load_cached(cache, tag):
