@@ -205,6 +205,21 @@ def test_the_leader_follows_the_csv_polynomial(tmp_path, model, t, pos, vel):
     np.testing.assert_allclose(v, vel, atol=1e-9)
 
 
+@pytest.mark.parametrize("t,rev,scale,x,vx", [
+    (1.0, False, 1.0, 1.0, 2.0),        # x = t^2 over 2 s
+    (2.0, False, 2.0, 1.0, 1.0),        # twice slower: u = 1, x' = 2 u / 2
+    (2.0, True, 2.0, 1.0, -1.0),        # backwards: u = 2 - 1
+    (0.5, True, 1.0, 2.25, -3.0),       # u = 1.5
+    (5.0, True, 2.0, 0.0, 0.0),         # after the end: held at the start point, at rest
+])
+def test_poly_csv_flown_reversed_and_time_scaled(tmp_path, t, rev, scale, x, vx):
+    from crazyflock.poly import PolyTrajectory
+
+    tr = PolyTrajectory.from_csv(write_csv(tmp_path / "sq.csv", [row(2.0, x=(0.0, 0.0, 1.0))], header=False))
+    p, v = tr.flown(np.array([t]), reversed=rev, timescale=scale)
+    assert p[0, 0] == pytest.approx(x) and v[0, 0] == pytest.approx(vx)
+
+
 # ------------------------------------------------------------------ the mission
 UP = mi.Choreo("up.csv", 1, 2.0)
 DOWN = mi.Choreo("up.csv", 1, 2.0, reversed=True)
