@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from crazyflock.station import safety as sf
 from crazyflock.station.config import Safety
@@ -95,3 +96,75 @@ def test_operator_findings():
     assert f.action == sf.INTERRUPT and f.reason == "SIGINT"
     (f,) = sf.operator_findings("SIGTERM", True)
     assert f.action == sf.ESTOP and f.reason == "second SIGTERM"
+
+
+def test_pair_distances_once_for_safety_and_recorder(tmp_path):
+    """One N x N per tick: a drone without a position is inf away from everyone; safety's closest
+    pair and the recorder's dmin / collisions read the same matrix (hand-computed 3-4-5 cases)."""
+    from crazyflock.station.clock import RealClock
+    from crazyflock.station.recorder import Recorder
+
+    p = np.array([[0.0, 0.0, 1.0], [0.03, 0.04, 1.0], [np.nan, 0.0, 1.0], [0.3, 0.4, 1.0]])
+    d = sf.pair_distances(p)
+    assert np.isinf(np.diag(d)).all() and np.isinf(d[2]).all() and np.isinf(d[:, 2]).all()
+    assert d[0, 1] == pytest.approx(0.05) and d[0, 3] == pytest.approx(0.5) and d[1, 3] == pytest.approx(0.45)
+    assert sf.closest_pair(d, np.array([True, True, True, True]))[:2] == (0, 1)
+    i, j, dm = sf.closest_pair(d, np.array([False, True, True, True]))     # drone 0 left the flight
+    assert (i, j) == (1, 3) and dm == pytest.approx(0.45)
+    assert sf.closest_pair(d, np.array([True, False, False, False]))[2] == np.inf
+    rec = Recorder(tmp_path, RealClock(), out=lambda s: None)
+    obstacles = np.array([[0.3, 0.5, 0.2]])                                   # drone 3 is 0.1 m inside
+    rec.proximity(p, np.ones(4, bool), obstacles, 0.10, dist=d)
+    assert rec.dmin == pytest.approx(0.05) and rec.collided_pairs == {(0, 1)}
+    assert rec.obstacle_hits == {(3, 0)} and rec.min_clear == pytest.approx(-0.1)
+    rec2 = Recorder(tmp_path / "b", RealClock(), out=lambda s: None)        # without a shared matrix
+    rec2.proximity(p, np.array([False, True, True, True]), obstacles, 0.10)
+    assert rec2.dmin == pytest.approx(0.45) and rec2.collided_pairs == set()
+    rec.close()
+    rec2.close()
+    # safety, given the same matrix, finds the same pair as without it (drone 2 is lost: dropped)
+    s4 = Snapshot(pos=p, vel=np.zeros((4, 3)), age=np.full(4, 0.01), vbat=np.full(4, 4.0),
+                  var=np.full(4, 1e-5), bs_active=np.full(4, 2), lq=np.full(4, 100.0), lost=np.zeros(4, bool))
+    args = (s4, np.ones(4, bool), ["a", "b", "c", "d"], LO, HI, Safety(min_separation_m=0.15),
+            np.full(4, np.inf), 0.0, True)
+    for found in (sf.check_tick(*args), sf.check_tick(*args, d)):
+        assert [(f.action, f.drones) for f in found] == [(sf.DROP, [2]), (sf.LAND_ALL, [0, 1])]
+        assert "a-b: separation 0.0500 m" in found[1].reason
+
+
+def test_ticks_csv_cells(tmp_path):
+    """ticks.csv rows, formatted for all drones at once: 4 decimals, nan / inf cells empty, the
+    integer columns plain, a drone named like a number cell kept, the leader's cells on each row."""
+    import csv
+    from types import SimpleNamespace
+
+    from crazyflock.station.flightlog import COLUMNS, FlightLog
+
+    log = FlightLog(tmp_path)
+    pos = np.array([[1.0, -2.5, 0.123456], [np.nan, np.inf, -np.inf]])
+    snap2 = SimpleNamespace(pos=pos, vel=np.zeros((2, 3)), age=np.array([0.0125, 0.0]),
+                            lq=np.array([100.0, np.nan]), vbat=np.array([4.1, 3.9]),
+                            var=np.array([1e-6, 0.5]))
+    link = SimpleNamespace(packets_sent=np.array([7, 12345678]), packets_received=np.array([3, 0]),
+                           state_missed=np.array([0, 2]))
+    sp = np.full((2, 3), np.nan)
+    log.tick(1.23456, 4, "flock", ["cf1", "nan"], ["radio://0/20/2M/E7E7E7E701", "radio://0/20/2M/E7E7E7E702"],
+             np.array([True, False]), snap2, sp, np.ones((2, 3)), np.array([[0.5, -0.25], [0.0, 0.0]]),
+             np.array([1, 0]), link, leader=(np.array([2.0, 0.0]), np.array([1.0, np.nan])))
+    log.tick(1.24, 5, "land", ["cf1", "nan"], ["u1", "u2"], np.array([True, True]), snap2, sp, sp,
+             np.zeros((2, 2)), np.array([0, 0]), link)
+    log.close()
+    rows = list(csv.DictReader(open(tmp_path / "ticks.csv", newline="")))
+    assert list(rows[0]) == COLUMNS and len(rows) == 4
+    a, b, c = rows[0], rows[1], rows[3]
+    assert (a["t"], a["tick"], a["phase"], a["drone"], a["active"]) == ("1.235", "4", "flock", "cf1", "1")
+    assert (a["x"], a["y"], a["z"], a["state_age_ms"], a["sp_x"], a["sp_vx"]) == (
+        "1.0000", "-2.5000", "0.1235", "12.5000", "", "1.0000")
+    assert (a["u_x"], a["u_y"], a["heard"], a["pos_var"], a["packets_sent"]) == (
+        "0.5000", "-0.2500", "1", "0.0000", "7")
+    assert (a["leader_x"], a["leader_y"], a["leader_vx"], a["leader_vy"]) == (
+        "2.0000", "0.0000", "1.0000", "")
+    assert (b["drone"], b["x"], b["y"], b["z"], b["link_quality"], b["active"]) == (
+        "nan", "", "", "", "", "0")
+    assert (b["packets_sent"], b["state_missed"], b["leader_x"]) == ("12345678", "2", "2.0000")
+    assert (c["drone"], c["uri"], c["phase"], c["leader_x"], c["leader_vy"]) == ("nan", "u2", "land", "", "")

@@ -5,11 +5,12 @@
 
 1. Station: for each N, a generated flight (N drones on a 0.6 m grid behind a leader, two posts,
    the shipped policy, velocity setpoints at 100 Hz) is flown by the real `FlightRunner` tick loop
-   (`_fly`: snapshot -> safety -> mission -> policy + shaping -> fleet -> recorder) against a stub
-   link: drones that follow their setpoints exactly, served as snapshots, and cflib's own
-   `Commander` packing each setpoint into a packet that goes nowhere. The clock is simulated, so
-   no tick waits; the runner times each tick itself (`tick_ms`, as in summary.json). Printed: wall
-   p50 / p99 / max per tick of the policy phases and of the whole flight, the tick loop's CPU
+   (`FlightRunner.fly_connected`: snapshot -> safety -> mission -> policy + shaping -> fleet ->
+   recorder) against a stub link: drones that follow their setpoints exactly, served as
+   snapshots, and cflib's own `Commander` packing each setpoint into a packet that goes nowhere.
+   The clock is simulated, so no tick waits; the runner times each tick itself (wall `tick_ms`,
+   as in summary.json, and CPU `tick_cpu_ms`). Printed: wall p50 / p99 / max per tick of the
+   policy ticks (those that ran the policy) and of the whole flight, the tick loop's CPU
    p50 / p99 (thread time: what other processes' load does not inflate), the mean split into
    policy (`PolicyRunner.step`), fleet (setpoints) and ticks.csv row, and the target p99
    (2 / 4 / 8 ms at N = 6 / 20 / 50; the 10 ms period less what cflib and the radio need).
@@ -194,18 +195,25 @@ STAGES = ("policy", "expert", "fleet", "log")
 
 
 class _Stages:
-    """Thread time per stage within the current tick (CPU: other processes' load hardly shows)."""
+    """Thread time per stage within the current tick (CPU: other processes' load hardly shows).
+    A tick ends at the runner's `Recorder.timing` call (once per logged tick)."""
 
     def __init__(self):
         self.cur: dict[str, float] = {}
+        self.ticks: list[dict[str, float]] = []
         self.undo: list = []
 
-    def wrap(self, owner, name: str, stage: str) -> None:
-        """Time owner.name (an instance, class or module attribute) as part of `stage`."""
+    def wrap(self, owner, name: str, stage: str | None) -> None:
+        """Time owner.name (an instance, class or module attribute) as part of `stage`; stage
+        None: the end of a tick."""
         fn = getattr(owner, name)
         cur = self
 
         def timed(*a, **k):
+            if stage is None:
+                cur.ticks.append(cur.cur)
+                cur.cur = {}
+                return fn(*a, **k)
             t = time.thread_time()
             try:
                 return fn(*a, **k)
@@ -221,13 +229,13 @@ class _Stages:
 
 
 def bench_station(n: int, model: Path, flock_s: float, workdir: Path) -> dict:
-    """Fly one generated flight through FlightRunner's tick loop; per-tick figures in ms."""
+    """Fly one generated flight through FlightRunner's tick loop (`fly_connected` on the stub
+    link); per-tick figures in ms. A policy tick: one that ran the policy."""
     import crazyflock.control.expert as expert
     from crazyflock.metrics import FlockMetrics
     from crazyflock.station.config import load_flight
     from crazyflock.station.fleet import Fleet
     from crazyflock.station.flight import FlightRunner
-    from crazyflock.station.mission import POLICY_PHASES
 
     path = workdir / f"bench{n}.yaml"
     path.write_text(flight_yaml(n, model, flock_s))
@@ -235,36 +243,21 @@ def bench_station(n: int, model: Path, flock_s: float, workdir: Path) -> dict:
     world = StubWorld(np.asarray(flight.starts, float), flight.dt)
     clock = SimClock(world, flight.dt)
     runner = FlightRunner(flight, workdir / f"log{n}", dry_run=True, out=lambda s: None, clock=clock)
-    runner.link = StubLink(world)
-    runner.fleet = Fleet([StubCf(world, i) for i in range(n)], runner.labels, runner.event, now=runner.rec.t)
+    fleet = Fleet([StubCf(world, i) for i in range(n)], runner.labels, runner.event, now=runner.rec.t)
     st = _Stages()
     st.wrap(runner.policy, "step", "policy")
-    st.wrap(expert, "expert_action", "expert")          # the flight's MAE: the expert on the same states
+    st.wrap(expert, "expert_action", "expert")          # must stay 0: the expert never runs in the loop
     st.wrap(FlockMetrics, "update", "expert")
-    st.wrap(runner.fleet, "apply", "fleet")
+    st.wrap(fleet, "apply", "fleet")
     st.wrap(runner.rec.log, "tick", "log")
-    ticks: list[tuple[bool, float, dict]] = []          # (policy phase, thread time s, stages)
-    tick = runner._tick
-
-    def timed_tick(*a, **k):
-        pol = runner.mission.phase in POLICY_PHASES
-        st.cur = {}
-        c = time.thread_time()
-        try:
-            return tick(*a, **k)
-        finally:
-            ticks.append((pol, time.thread_time() - c, st.cur))
-    runner._tick = timed_tick
-    runner.summary.update({"completed": False, "reason": None})
+    st.wrap(runner.rec, "timing", None)
     try:
-        code = runner._fly()
+        code = runner.fly_connected(StubLink(world), fleet)
     finally:
         st.restore()
-        runner.rec.close()
-    wall = np.array(runner.rec.tick_ms)
-    pol = np.array([p for p, _, _ in ticks[:len(wall)]], dtype=bool)
-    cpu = np.array([c for _, c, _ in ticks[:len(wall)]]) * 1000.0
-    stages = {k: 1000.0 * float(np.mean([d.get(k, 0.0) for p, _, d in ticks if p] or [math.nan]))
+    wall, cpu = np.array(runner.rec.tick_ms), np.array(runner.rec.tick_cpu_ms)
+    pol = np.array(["policy" in d for d in st.ticks], dtype=bool)
+    stages = {k: 1000.0 * float(np.mean([d.get(k, 0.0) for d, p in zip(st.ticks, pol) if p] or [math.nan]))
               for k in STAGES}
     stages["rest"] = float(np.mean(cpu[pol])) - sum(stages.values()) if pol.any() else math.nan
     return {"n": n, "code": code, "reason": runner.mission.reason, "ticks": len(wall),

@@ -95,12 +95,7 @@ class FlightRunner:
     # ------------------------------------------------------------------ the whole flight
     def run(self) -> int:
         code = EXIT_SETUP
-        self.rec.summary.update({
-            "flight": self.spec.name, "drones": self.n, "uris": self.f.uris, "dry_run": self.dry_run,
-            "clock": "lockstep" if self.clock.lockstep else "real", "completed": False, "landed": 0,
-            "took_off": False, "reason": None, "collisions": 0, "dmin": None, "tick_p50_ms": None,
-            "tick_p99_ms": None, "missed_deadlines": 0, "packets_sent": 0, "packets_lost": 0,
-            "metrics": {}, "command_errors": []})
+        self._start_summary()
         self.rec.start_viz(self.f)
         try:
             code = self._run()
@@ -128,6 +123,30 @@ class FlightRunner:
             self.rec.write_summary()
             self.rec.close()
         return code
+
+    def fly_connected(self, link, fleet) -> int:
+        """Fly takeoff -> flock -> land on a swarm that is already connected, set up and armed:
+        `link` serves snapshots (`SwarmLink.snapshot`), `fleet` sends the commands. `run()` is
+        the flight; this is the tick loop alone, for tools that stand in for the radio
+        (tools/bench_station.py's stub link). Returns the exit code; writes summary.json."""
+        self.link, self.fleet, self.armed = link, fleet, True
+        self._start_summary()
+        code = EXIT_SAFETY
+        try:
+            code = self._fly()
+        finally:
+            self.summary["exit_code"] = code
+            self.rec.write_summary()
+            self.rec.close()
+        return code
+
+    def _start_summary(self) -> None:
+        self.rec.summary.update({
+            "flight": self.spec.name, "drones": self.n, "uris": self.f.uris, "dry_run": self.dry_run,
+            "clock": "lockstep" if self.clock.lockstep else "real", "completed": False, "landed": 0,
+            "took_off": False, "reason": None, "collisions": 0, "dmin": None, "tick_p50_ms": None,
+            "tick_p99_ms": None, "missed_deadlines": 0, "packets_sent": 0, "packets_lost": 0,
+            "metrics": {}, "command_errors": []})
 
     def _check_stop(self) -> None:
         if self._stopping():
@@ -295,13 +314,14 @@ class FlightRunner:
 
     def _tick(self, k: int, deadline: float) -> None:
         f, m, clock, s = self.f, self.mission, self.clock, self.spec.safety
-        t_start = time.perf_counter()
+        t_start, cpu_start = time.perf_counter(), time.thread_time()
         now = clock.now()
         snap = self.link.snapshot()
         airborne = m.airborne
+        dist = sf.pair_distances(snap.pos) if airborne else None   # one N x N for safety and recorder
         findings = (sf.operator_findings(self.operator.stop_requested, self.operator.emergency)
                     + sf.check_tick(snap, m.watched, self.labels, self.spec.arena.min,
-                                    self.spec.arena.max, s, self._low_batt_since, now, airborne))
+                                    self.spec.arena.max, s, self._low_batt_since, now, airborne, dist))
         phase = m.phase
         c = m.step(snap, findings, now)
         u, sp, targets = np.zeros((self.n, 2)), None, m.active
@@ -316,7 +336,7 @@ class FlightRunner:
         if c.done:
             return
         if airborne:
-            self.rec.proximity(snap.pos, m.active, f.obstacles, s.collision_distance_m)
+            self.rec.proximity(snap.pos, m.active, f.obstacles, s.collision_distance_m, dist)
         heard = self.policy.last_heard.sum(1) if c.fly else np.zeros(self.n, dtype=int)
         nan3 = np.full((self.n, 3), np.nan)
         t = now - self.rec.t0
@@ -331,7 +351,8 @@ class FlightRunner:
                               sp_vel=None if sp is None else sp.vel.copy(), lq=snap.lq.copy(),
                               vbat=snap.vbat.copy(), active=m.active.copy(),
                               lost_obstacles=m.lost_obstacles.copy())
-        self.rec.timing((time.perf_counter() - t_start) * 1000.0, int(clock.now() > deadline))
+        self.rec.timing((time.perf_counter() - t_start) * 1000.0, int(clock.now() > deadline),
+                        (time.thread_time() - cpu_start) * 1000.0)
 
     def _policy_setpoints(self, snap, c, now):
         """One batched policy call and its setpoints; a non-finite output lands everyone. (The

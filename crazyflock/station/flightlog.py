@@ -7,6 +7,7 @@ flight, aborted ones included (the flight runner writes it from a `finally`).
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import time
@@ -33,24 +34,42 @@ class FlightLog:
         self._flush_s = flush_s
         self._last_flush = time.monotonic()
         self.rows = 0
+        self._prepared: tuple = ()               # (labels, uris) the row format below is for
+        self._rows_fmt = ""
+        self._label_uri: list[str] = []
 
     def tick(self, t, k, phase, labels, uris, active, snap, sp_pos, sp_vel, u, heard, link,
              leader=None):
         """Write N rows. sp_pos/sp_vel (N,3) world (nan when not sent), u (N,2) policy frame,
         leader (p_r, v_r) world (2,) each, or None: what `crazyflock analyze` needs for the expert."""
         n = len(labels)
-        lead = ["", "", "", ""] if leader is None else _cells([float(x) for x in (*leader[0], *leader[1])])
-        # one numpy -> list conversion per block of columns, then plain-float formatting: per-element
-        # numpy scalars cost ~1.5 ms a tick at N = 20 (the station's largest per-tick cost)
-        num = np.column_stack([snap.pos, snap.vel, snap.age * 1000.0, sp_pos, sp_vel, u]).tolist()
-        tail = np.column_stack([snap.lq, snap.vbat, snap.var]).tolist()
-        ints = np.column_stack([active, heard, link.packets_sent, link.packets_received,
-                                link.state_missed]).astype(np.int64).tolist()
-        ts = f"{t:.3f}"
-        self._w.writerows([ts, k, phase, labels[i], uris[i], a, *_cells(num[i]), h, *_cells(tail[i]),
-                           ps, pr, sm, *lead] for i, (a, h, ps, pr, sm) in enumerate(ints))
+        if self._prepared != (labels, uris):
+            self._prepare(labels, uris)
+        lead = ",,," if leader is None else ",".join(_cells([float(x) for x in (*leader[0], *leader[1])]))
+        # the numeric cells of all N rows in one %-format call (per-cell formatting in Python
+        # cost ~0.4 ms a tick at N = 20); nan / inf cells print empty, as _cells writes them
+        num = np.column_stack([active, snap.pos, snap.vel, snap.age * 1000.0, sp_pos, sp_vel, u, heard,
+                               snap.lq, snap.vbat, snap.var, link.packets_sent, link.packets_received,
+                               link.state_missed]).astype(np.float64)
+        num[~np.isfinite(num)] = np.nan
+        body = (self._rows_fmt % tuple(num.ravel().tolist())).replace("nan", "")
+        head = f"{t:.3f},{k},{phase},"
+        self._f.write("".join([head + lu + row + lead + "\r\n"
+                               for lu, row in zip(self._label_uri, body.split("\n"))]))
         self.rows += n
         self.maybe_flush()
+
+    def _prepare(self, labels, uris) -> None:
+        """The per-drone constant cells (label, uri: quoted as the csv module quotes them) and
+        the %-format of N rows' numeric cells."""
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        for lab, uri in zip(labels, uris):
+            w.writerow([lab, uri])
+        self._label_uri = [line + "," for line in buf.getvalue().split("\n")[:-1]]
+        row = ",".join(["%d"] + ["%.4f"] * 15 + ["%d"] + ["%.4f"] * 3 + ["%d"] * 3) + ","
+        self._rows_fmt = "\n".join([row] * len(labels))
+        self._prepared = (list(labels), list(uris))
 
     def event(self, t: float, level: str, text: str) -> None:
         self._events.write(f"{t:9.3f} {level:7s} {text}\n")

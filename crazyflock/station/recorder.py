@@ -40,6 +40,7 @@ class Recorder:
         self.viz_dropped = 0
         # bookkeeping of the flight
         self.tick_ms: list[float] = []
+        self.tick_cpu_ms: list[float] = []
         self.missed = 0
         self.dmin = math.inf
         self.min_clear = math.inf
@@ -70,25 +71,34 @@ class Recorder:
 
     # ------------------------------------------------------------------ per tick
     def proximity(self, pos: np.ndarray, active: np.ndarray, obstacles: np.ndarray,
-                  collision_distance: float) -> None:
-        """dmin, pairs closer than the collision distance, obstacle entries (airborne ticks)."""
+                  collision_distance: float, dist: np.ndarray | None = None) -> None:
+        """dmin, pairs closer than the collision distance, obstacle entries (airborne ticks).
+        `dist`: this tick's `safety.pair_distances(pos)` when the caller already has it."""
         pok = np.isfinite(pos).all(1) & active
         if pok.sum() >= 2:
-            dd = sf.pair_distances(pos[pok])
-            self.dmin = min(self.dmin, float(dd.min()))
-            idx = np.flatnonzero(pok)
-            for a, b in zip(*np.nonzero(np.triu(dd < collision_distance, 1))):
-                self.collided_pairs.add((int(idx[a]), int(idx[b])))
+            d = np.where(pok[:, None] & pok[None, :], sf.pair_distances(pos) if dist is None else dist,
+                         np.inf)
+            dmin = float(d.min())
+            self.dmin = min(self.dmin, dmin)
+            if dmin < collision_distance:
+                for a, b in zip(*np.nonzero(np.triu(d < collision_distance, 1))):
+                    self.collided_pairs.add((int(a), int(b)))
         if len(obstacles):
-            do = (np.linalg.norm(pos[:, None, :2] - obstacles[None, :, :2], axis=-1)
-                  - obstacles[None, :, 2])
+            dx = pos[:, None, 0] - obstacles[None, :, 0]
+            dy = pos[:, None, 1] - obstacles[None, :, 1]
+            do = np.sqrt(dx * dx + dy * dy) - obstacles[None, :, 2]
             do = np.where(pok[:, None], do, np.inf)
-            self.min_clear = min(self.min_clear, float(do.min()))
-            for i, o in zip(*np.nonzero(do < 0)):
-                self.obstacle_hits.add((int(i), int(o)))
+            clear = float(do.min())
+            self.min_clear = min(self.min_clear, clear)
+            if clear < 0:
+                for a, o in zip(*np.nonzero(do < 0)):
+                    self.obstacle_hits.add((int(a), int(o)))
 
-    def timing(self, cost_ms: float, missed: int) -> None:
+    def timing(self, cost_ms: float, missed: int, cpu_ms: float = math.nan) -> None:
+        """One tick's wall time, whether it missed its deadline, and its CPU (thread) time: wall
+        well above CPU means the station waited for the core (the machine is loaded)."""
         self.tick_ms.append(cost_ms)
+        self.tick_cpu_ms.append(cpu_ms)
         self.missed += missed
 
     # ------------------------------------------------------------------ viz hand-off

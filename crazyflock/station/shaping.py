@@ -24,8 +24,8 @@ ARENA_MARGIN = 0.05     # m: position commands stay this far inside the geofence
 
 def clamp_norm(x: np.ndarray, limit: float) -> np.ndarray:
     """Scale rows of x (..., D) down to norm <= limit."""
-    n = np.linalg.norm(x, axis=-1, keepdims=True)
-    return x * np.minimum(1.0, limit / np.maximum(n, 1e-12))
+    k = limit / np.maximum(np.sqrt((x * x).sum(-1)), 1e-12)
+    return x * np.minimum(k, 1.0, out=k)[..., None]
 
 
 def _finite_or(x: np.ndarray, fallback) -> np.ndarray:
@@ -75,14 +75,13 @@ class Shaper:
         vmeas = _finite_or(vel[:, :2], 0.0)
         v_cmd = self.v_cmd + a_w * dt
         v_cmd = vmeas + clamp_norm(v_cmd - vmeas, MAX_VEL_LEAD)
-        v_cmd = clamp_norm(v_cmd, s.max_speed_mps)
-        v_cmd[~active] = 0.0
+        keep = active[:, None]                       # inactive drones: zero commands
+        v_cmd = np.where(keep, clamp_norm(v_cmd, s.max_speed_mps), 0.0)
         self.v_cmd = v_cmd
         sp_vel = np.full((self.n, 3), np.nan)
         sp_pos = np.full((self.n, 3), np.nan)
         if ctl.setpoint == "velocity":
-            v_send = clamp_norm(v_cmd + ctl.velocity_lead_s * a_w, s.max_speed_mps)
-            v_send[~active] = 0.0
+            v_send = np.where(keep, clamp_norm(v_cmd + ctl.velocity_lead_s * a_w, s.max_speed_mps), 0.0)
             vz = _finite_or(np.clip(ctl.altitude_gain * (self.alt - pos[:, 2]), -MAX_VZ, MAX_VZ), 0.0)
             sp_vel[:, :2], sp_vel[:, 2] = v_send, vz
             return Setpoints("velocity", sp_vel, sp_pos)
