@@ -312,29 +312,66 @@ def _resolve(base: Path, p: str) -> Path:
 def load_flight(path, *, load_model: bool = True) -> Flight:
     """Validate a flight file completely. Raises FlightFileError (a UserError) listing every problem."""
     path = Path(path)
-    f = str(path)
+    spec = _parse(path)
+    chk = _Checks(path, spec)
+    _arena_problems(chk)
+    _start_problems(chk)
+    trajs = _trajectory_problems(spec, path.parent, chk.err)
+    _leader_problems(chk)
+    _control_problems(chk)
+    params, param_path = _param_file(chk)
+    model_path = _resolve(path.parent, spec.model)
+    if load_model and not model_path.is_file():
+        chk.err("model", f"{model_path}: no such file")
+    if chk.errors:
+        raise FlightFileError(chk.errors)
+    flight = Flight(path, spec, params, model_path, param_path, trajs)
+    if load_model:
+        flight.runner = _policy_runner(flight)
+    return flight
+
+
+def _parse(path: Path) -> FlightFile:
+    """The YAML file through the schema: types, ranges, unknown keys."""
     data = read_yaml(path)
     if not isinstance(data, dict):
-        raise FlightFileError([f"{f}: expected a mapping of flight settings, "
+        raise FlightFileError([f"{path}: expected a mapping of flight settings, "
                                f"got {type(data).__name__ if data is not None else 'an empty file'}"])
     try:
-        spec = FlightFile.model_validate(data)
+        return FlightFile.model_validate(data)
     except ValidationError as exc:
         msgs = pydantic_messages(exc, lambda loc: _fields_of(FlightFile, loc))
-        raise FlightFileError([f"{f}:{p}: {m}" for p, m in msgs]) from None
+        raise FlightFileError([f"{path}:{p}: {m}" for p, m in msgs]) from None
 
-    errors: list[str] = []
-    err = lambda field, msg: errors.append(f"{f}:{field}: {msg}")  # noqa: E731
-    s = spec.safety
-    lo, hi = np.array(spec.arena.min), np.array(spec.arena.max)
+
+class _Checks:
+    """The cross-field checks' shared state: the spec, the arena box and the problems so far."""
+
+    def __init__(self, path: Path, spec: FlightFile):
+        self.path, self.spec, self.errors = path, spec, []
+        self.lo, self.hi = np.array(spec.arena.min), np.array(spec.arena.max)
+        self.arena_txt = f"x [{self.lo[0]:g}, {self.hi[0]:g}], y [{self.lo[1]:g}, {self.hi[1]:g}]"
+
+    def err(self, field: str, msg: str) -> None:
+        self.errors.append(f"{self.path}:{field}: {msg}")
+
+    def inside(self, p) -> bool:
+        return self.lo[0] <= p[0] <= self.hi[0] and self.lo[1] <= p[1] <= self.hi[1]
+
+
+def _arena_problems(chk: _Checks) -> None:
     for k, axis in enumerate("xyz"):
-        if lo[k] >= hi[k]:
-            err("arena", f"min {axis} ({lo[k]:g}) must be below max {axis} ({hi[k]:g})")
+        if chk.lo[k] >= chk.hi[k]:
+            chk.err("arena", f"min {axis} ({chk.lo[k]:g}) must be below max {axis} ({chk.hi[k]:g})")
+    for k, o in enumerate(chk.spec.obstacles):
+        if not chk.inside(o.center):
+            chk.err(f"obstacles[{k}].center", f"({o.center[0]:g}, {o.center[1]:g}) is outside the "
+                    f"arena ({chk.arena_txt})")
 
-    def inside(p):
-        return lo[0] <= p[0] <= hi[0] and lo[1] <= p[1] <= hi[1]
 
-    arena_txt = f"x [{lo[0]:g}, {hi[0]:g}], y [{lo[1]:g}, {hi[1]:g}]"
+def _start_problems(chk: _Checks) -> None:
+    """Unique URIs and names; every start inside the arena, clear of posts and of the others."""
+    spec, err, s = chk.spec, chk.err, chk.spec.safety
     seen_uri, seen_name = {}, {}
     for i, d in enumerate(spec.drones):
         if d.uri in seen_uri:
@@ -344,8 +381,8 @@ def load_flight(path, *, load_model: bool = True) -> Flight:
             err(f"drones[{i}].name", f"duplicate name {d.label()!r} (also drones[{seen_name[d.label()]}])")
         seen_name.setdefault(d.label(), i)
         p = d.start
-        if not inside(p):
-            err(f"drones[{i}].start", f"({p[0]:g}, {p[1]:g}) is outside the arena ({arena_txt})")
+        if not chk.inside(p):
+            err(f"drones[{i}].start", f"({p[0]:g}, {p[1]:g}) is outside the arena ({chk.arena_txt})")
         for k, o in enumerate(spec.obstacles):
             dist = math.dist(p, o.center)
             if dist <= o.radius + s.min_separation_m / 2:
@@ -358,30 +395,35 @@ def load_flight(path, *, load_model: bool = True) -> Flight:
             if dist < s.min_separation_m:
                 err(f"drones[{i}].start", f"{dist:.3f} m from drones[{j}] "
                     f"(safety.min_separation_m is {s.min_separation_m:g})")
-    for k, o in enumerate(spec.obstacles):
-        if not inside(o.center):
-            err(f"obstacles[{k}].center", f"({o.center[0]:g}, {o.center[1]:g}) is outside the arena "
-                f"({arena_txt})")
 
-    ld = spec.leader
-    trajs = _trajectory_problems(spec, path.parent, err)
-    if ld.trajectory is None:
-        for key in ("start", "speed"):
-            if getattr(ld, key) is None:
-                err(f"leader.{key}", "required key is missing (or give leader.trajectory)")
-        if "timescale" in ld.model_fields_set:
-            err("leader.timescale", "only with leader.trajectory (a waypoint leader has a speed)")
-    if ld.trajectory is None and ld.start is not None and ld.speed is not None:
-        _waypoint_leader_problems(ld, s, inside, arena_txt, err)
-    if not errors and ld.trajectory is None and not ld.waypoints and ld.duration_s is not None:
+
+def _leader_problems(chk: _Checks) -> None:
+    """A waypoint / direction leader (a trajectory leader: _trajectory_problems)."""
+    ld, err = chk.spec.leader, chk.err
+    if ld.trajectory is not None:
+        return
+    for key in ("start", "speed"):
+        if getattr(ld, key) is None:
+            err(f"leader.{key}", "required key is missing (or give leader.trajectory)")
+    if "timescale" in ld.model_fields_set:
+        err("leader.timescale", "only with leader.trajectory (a waypoint leader has a speed)")
+    if ld.start is None or ld.speed is None:
+        return
+    _waypoint_leader_problems(ld, chk.spec.safety, chk.inside, chk.arena_txt, err)
+    if not chk.errors and not ld.waypoints and ld.duration_s is not None:
         end = LeaderPath(ld.start, ld.speed, (), ld.direction, ld.duration_s).points[-1]
-        if not inside(end):
+        if not chk.inside(end):
             err("leader.duration_s", f"the leader ends at ({end[0]:.2f}, {end[1]:.2f}), outside the "
-                f"arena ({arena_txt})")
+                f"arena ({chk.arena_txt})")
 
-    if not lo[2] < spec.altitude_m < hi[2]:
+
+def _control_problems(chk: _Checks) -> None:
+    """Altitude inside the geofence, a rate the firmware can log at, consistent safety limits,
+    dry-run faults only for this flight's drones."""
+    spec, err, s = chk.spec, chk.err, chk.spec.safety
+    if not chk.lo[2] < spec.altitude_m < chk.hi[2]:
         err("altitude_m", f"{spec.altitude_m:g} m is outside the arena's z range "
-            f"({lo[2]:g}, {hi[2]:g})")
+            f"({chk.lo[2]:g}, {chk.hi[2]:g})")
     per_ms = 1000.0 / spec.control.rate_hz
     if abs(per_ms / 10.0 - round(per_ms / 10.0)) > 1e-6:
         err("control.rate_hz", f"{spec.control.rate_hz:g} Hz: the firmware logs in 10 ms steps, "
@@ -394,41 +436,42 @@ def load_flight(path, *, load_model: bool = True) -> Flight:
         if uri not in uris:
             err(f"dry_run.drones.{uri}", "not one of this flight's drones")
 
-    params = None
-    param_path = None
-    if spec.firmware_params is not None:
-        param_path = _resolve(path.parent, spec.firmware_params)
-        if not param_path.is_file():
-            err("firmware_params", f"{param_path}: no such file")
-        try:
-            params = load_param_file(param_path) if param_path.is_file() else None
-        except UserError as exc:
-            errors.extend(str(exc).splitlines())
-        if params is not None:
-            for i, d in enumerate(spec.drones):
-                if d.type is not None and d.type not in params.types:
-                    err(f"drones[{i}].type", f"{d.type!r} is not a type in {param_path} "
-                        f"(types: {', '.join(params.types) or 'none'})")
-    else:
+
+def _param_file(chk: _Checks):
+    """(ParamFile or None, its path or None); every drone type must be one the file defines."""
+    spec, err = chk.spec, chk.err
+    if spec.firmware_params is None:
         for i, d in enumerate(spec.drones):
             if d.type is not None:
                 err(f"drones[{i}].type", "a type needs a firmware_params file that defines it")
+        return None, None
+    param_path = _resolve(chk.path.parent, spec.firmware_params)
+    if not param_path.is_file():
+        err("firmware_params", f"{param_path}: no such file")
+        return None, param_path
+    try:
+        params = load_param_file(param_path)
+    except UserError as exc:
+        chk.errors.extend(str(exc).splitlines())
+        return None, param_path
+    for i, d in enumerate(spec.drones):
+        if d.type is not None and d.type not in params.types:
+            err(f"drones[{i}].type", f"{d.type!r} is not a type in {param_path} "
+                f"(types: {', '.join(params.types) or 'none'})")
+    return params, param_path
 
-    model_path = _resolve(path.parent, spec.model)
-    if load_model and not model_path.is_file():
-        err("model", f"{model_path}: no such file")
-    if errors:
-        raise FlightFileError(errors)
-    flight = Flight(path, spec, params, model_path, param_path, trajs)
-    if load_model:
-        from crazyflock.policy import PolicyRunner
-        try:
-            flight.runner = PolicyRunner.load(
-                model_path, dt=flight.dt, rc=spec.comm.range, n_drones=flight.n,
-                loss=spec.comm.loss, latency=spec.comm.latency_ticks, seed=spec.comm.seed)
-        except UserError as exc:
-            raise FlightFileError([f"{f}:model: {line}" for line in str(exc).splitlines()]) from None
-    return flight
+
+def _policy_runner(flight: Flight):
+    """The model's PolicyRunner, checked against the flight's rate and comm settings."""
+    from crazyflock.policy import PolicyRunner
+
+    c = flight.spec.comm
+    try:
+        return PolicyRunner.load(flight.model_path, dt=flight.dt, rc=c.range, n_drones=flight.n,
+                                 loss=c.loss, latency=c.latency_ticks, seed=c.seed)
+    except UserError as exc:
+        raise FlightFileError([f"{flight.path}:model: {line}"
+                               for line in str(exc).splitlines()]) from None
 
 
 def _waypoint_leader_problems(ld, s, inside, arena_txt, err) -> None:
