@@ -18,6 +18,7 @@ flew); 4 emergency stop; 130 interrupted (SIGINT/SIGTERM: the drones were landed
 from __future__ import annotations
 
 import json
+import logging
 import signal
 import sys
 import time
@@ -59,113 +60,166 @@ def _interrupted(operator) -> int:
 
 
 def run(args) -> int:
+    """Validate -> confirm -> log folder -> radio and viewer -> fly -> report; every step before
+    the flight can refuse (exit 2) and a Ctrl-C between them means nothing flew (exit 130)."""
     from crazyflock.station.operator import OPERATOR
 
-    if OPERATOR.stop_requested:
-        return _interrupted(OPERATOR)
-    from crazyflock.station.config import load_flight
-
     try:
-        flight = load_flight(args.flight)
+        flight = _validated(args, OPERATOR)
+        if flight is None or _refused(args, flight, OPERATOR):
+            return 0 if flight is None else 2
+        log_dir = _log_folder(args, flight)
+        rrd = args.rerun_save or (str(log_dir / "flight.rrd")
+                                  if args.dry_run and not args.no_rerun_save else None)
+    except _Interrupted:
+        return _interrupted(OPERATOR)
     except UserError as exc:
         return _print_errors(exc)
-    if OPERATOR.stop_requested:
-        return _interrupted(OPERATOR)
+    handler = _cflib_log(log_dir)
+    radio = None
+    try:
+        radio = _mock_radio(args, flight)
+        viz = _viewer(args, flight, rrd)
+        runner = _runner(args, flight, log_dir, viz, radio, OPERATOR)
+        code = _fly(runner, OPERATOR)
+    except UserError as exc:
+        return _print_errors(exc)
+    finally:
+        if radio is not None:
+            radio.uninstall()
+            radio.close()
+        logging.getLogger().removeHandler(handler)
+        handler.close()
+    _report(runner.summary, log_dir, rrd)
+    return code
+
+
+class _Interrupted(Exception):
+    """The operator asked to stop before anything flew."""
+
+
+def _check_operator(operator) -> None:
+    if operator.stop_requested:
+        raise _Interrupted
+
+
+def _validated(args, operator):
+    """The loaded flight (None after --check printed OK); bad arguments raise UserError."""
+    _check_operator(operator)
+    from crazyflock.station.config import load_flight
+
+    flight = load_flight(args.flight)
+    _check_operator(operator)
     if args.lockstep and not args.dry_run:
-        return _print_errors(UserError("--lockstep: only with --dry-run (a simulated clock needs "
-                                       "the mock radio)"))
-    spec = flight.spec
+        raise UserError("--lockstep: only with --dry-run (a simulated clock needs the mock radio)")
     if args.rerun_save and not str(args.rerun_save).endswith(".rrd"):
-        return _print_errors(UserError(f"--rerun-save: {args.rerun_save}: expected a .rrd file name"))
+        raise UserError(f"--rerun-save: {args.rerun_save}: expected a .rrd file name")
     if args.check:
         print(f"{args.flight}: OK ({flight.n} drones, {flight.leader.duration():.1f} s leader "
               f"trajectory, model {flight.model_path})")
-        return 0
-    if spec.simulation_only and not args.dry_run:
-        return _print_errors(UserError(f"{args.flight}:simulation_only: this flight is for the mock "
-                                       "radio only; run it with --dry-run"))
+        return None
+    if flight.spec.simulation_only and not args.dry_run:
+        raise UserError(f"{args.flight}:simulation_only: this flight is for the mock radio only; "
+                        "run it with --dry-run")
+    return flight
+
+
+def _refused(args, flight, operator) -> bool:
+    """A real flight asks the operator to type 'fly' (or --yes); True when not confirmed."""
     if not args.dry_run and not args.yes:
         if not sys.stdin.isatty():
-            return _print_errors(UserError("a real flight asks for confirmation: pass --yes when "
-                                           "stdin is not a terminal (or use --dry-run)"))
+            raise UserError("a real flight asks for confirmation: pass --yes when stdin is not a "
+                            "terminal (or use --dry-run)")
         print(f"About to fly {flight.n} REAL drones ({', '.join(flight.uris)}) from {args.flight}.\n"
               f"Check the arena is clear and every drone sits at its start. Type 'fly' to go: ",
               end="", flush=True)
         if sys.stdin.readline().strip() != "fly":
             print("not confirmed: nothing flew", file=sys.stderr)
-            return 2
-    if OPERATOR.stop_requested:
-        return _interrupted(OPERATOR)
-    log_dir = Path(args.log_dir) if args.log_dir else (   # flights/logs/ for flights/*.yaml
-        Path(args.flight).parent / "logs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{spec.name}")
+            return True
+    _check_operator(operator)
+    return False
+
+
+def _log_folder(args, flight) -> Path:
+    """The flight log folder (flights/logs/<time>-<name> by default) with the flight file and the
+    trajectories it flies, so that `crazyflock analyze` finds everything there."""
+    log_dir = Path(args.log_dir) if args.log_dir else (
+        Path(args.flight).parent / "logs" / f"{time.strftime('%Y%m%d-%H%M%S')}-{flight.spec.name}")
     try:
         log_dir.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        return _print_errors(UserError(f"--log-dir: {log_dir}: cannot create ({exc.strerror})"))
+        raise UserError(f"--log-dir: {log_dir}: cannot create ({exc.strerror})") from None
     (log_dir / "flight.yaml").write_text(Path(args.flight).read_text())
-    for name in flight.copy_trajectories(log_dir):      # the log keeps the trajectories it flew
+    for name in flight.copy_trajectories(log_dir):
         print(f"crazyflock fly: warning: {name}: outside the flight file's folder, not copied into "
               "the flight log (`crazyflock analyze` of the log will not find it)", file=sys.stderr)
-    import logging
+    return log_dir
 
-    # cflib (and rerun) log warnings such as supervisor timeouts: into the flight log, not the console
+
+def _cflib_log(log_dir: Path) -> logging.Handler:
+    """cflib's (and rerun's) warnings, e.g. supervisor timeouts: into the log, not the console."""
     handler = logging.FileHandler(log_dir / "cflib.log")
     handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s"))
     root = logging.getLogger()
     root.addHandler(handler)
     root.setLevel(logging.INFO)
-    rrd = args.rerun_save
-    if rrd is None and args.dry_run and not args.no_rerun_save:
-        rrd = str(log_dir / "flight.rrd")
+    return handler
 
+
+def _mock_radio(args, flight):
+    """cflib's drivers; with --dry-run the mock radio with a twin of each drone, installed."""
     import cflib.crtp
 
     cflib.crtp.init_drivers()
-    radio = None
-    if args.dry_run:
-        from crazyflock.radio import FaultConfig, MockRadio
+    if not args.dry_run:
+        return None
+    from crazyflock.radio import FaultConfig, MockRadio
 
-        radio = MockRadio(seed=spec.dry_run.seed, lockstep=args.lockstep)
-        for d in spec.drones:
-            faults = FaultConfig.from_dict(flight.faults_for(d.uri), where=f"{args.flight}:dry_run")
-            radio.add_drone(d.uri, position=(d.start[0], d.start[1], 0.0), yaw=d.yaw_deg,
-                            battery_v=spec.dry_run.battery_v, faults=faults)
-        radio.install()
+    spec = flight.spec
+    radio = MockRadio(seed=spec.dry_run.seed, lockstep=args.lockstep)
+    for d in spec.drones:
+        faults = FaultConfig.from_dict(flight.faults_for(d.uri), where=f"{args.flight}:dry_run")
+        radio.add_drone(d.uri, position=(d.start[0], d.start[1], 0.0), yaw=d.yaw_deg,
+                        battery_v=spec.dry_run.battery_v, faults=faults)
+    radio.install()
+    return radio
 
-    viz = None
-    if args.rerun or rrd:
-        from crazyflock.viz import FlightViz
 
-        try:
-            viz = FlightViz(f"{spec.name}{' (dry run)' if args.dry_run else ''}", flight.labels,
-                            live=args.rerun, save=rrd, viz_hz=spec.control.viz_hz)
-        except Exception as exc:  # noqa: BLE001 -- no viewer binary, unwritable file, ...
-            if radio is not None:
-                radio.uninstall()
-                radio.close()
-            return _print_errors(UserError(f"--rerun/--rerun-save: cannot start rerun logging "
-                                           f"({str(exc).splitlines()[0] if str(exc) else exc!r})"))
+def _viewer(args, flight, rrd):
+    """The rerun logger (live and / or .rrd), None without either."""
+    if not (args.rerun or rrd):
+        return None
+    from crazyflock.viz import FlightViz
 
+    spec = flight.spec
+    try:
+        return FlightViz(f"{spec.name}{' (dry run)' if args.dry_run else ''}", flight.labels,
+                         live=args.rerun, save=rrd, viz_hz=spec.control.viz_hz)
+    except Exception as exc:  # noqa: BLE001 -- no viewer binary, unwritable file, ...
+        raise UserError(f"--rerun/--rerun-save: cannot start rerun logging "
+                        f"({str(exc).splitlines()[0] if str(exc) else exc!r})") from None
+
+
+def _runner(args, flight, log_dir, viz, radio, operator):
     from crazyflock.station.clock import LockstepClock
     from crazyflock.station.flight import FlightRunner
 
     clock = LockstepClock(radio) if args.lockstep else None
-    runner = FlightRunner(flight, log_dir, viz=viz, dry_run=args.dry_run, clock=clock,
-                          operator=OPERATOR)
-    old = OPERATOR.install()          # (already installed by the CLI; here for in-process callers)
+    return FlightRunner(flight, log_dir, viz=viz, dry_run=args.dry_run, clock=clock,
+                        operator=operator)
+
+
+def _fly(runner, operator) -> int:
+    old = operator.install()          # (already installed by the CLI; here for in-process callers)
     try:
-        code = runner.run()
+        return runner.run()
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        if radio is not None:
-            radio.uninstall()
-            radio.close()
-        root.removeHandler(handler)
-        handler.close()
-    sm = runner.summary
+
+
+def _report(summary: dict, log_dir: Path, rrd) -> None:
     keys = ["completed", "landed", "drones", "collisions", "dmin", "tick_p50_ms", "tick_p99_ms",
             "missed_deadlines", "packets_sent", "packets_lost", "reason"]
-    print(json.dumps({k: sm.get(k) for k in keys}, default=str))
+    print(json.dumps({k: summary.get(k) for k in keys}, default=str))
     print(f"flight log: {log_dir}" + (f"  rerun: {rrd}" if rrd else ""))
-    return code
