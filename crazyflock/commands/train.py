@@ -60,20 +60,52 @@ def add_arguments(parser):
 
 
 def run(args) -> int:
-    from dataclasses import replace
-
+    """Check the arguments -> deterministic torch -> expert data -> DAgger -> save -> report."""
+    from crazyflock.control.expert import gain_set
     from crazyflock.errors import UserError
+    from crazyflock.world import training_scenario
 
     try:
         import torch
     except ImportError:
         raise UserError("train needs torch: pip install 'crazyflock[train]'") from None
-    from crazyflock.control.expert import gain_set
     from crazyflock.learn import checkpoint
-    from crazyflock.learn.dagger import DaggerConfig, expert_dataset, train_policy
+    from crazyflock.learn.dagger import expert_dataset, train_policy
+
+    device = _checked(args)
+    out = Path(args.out)
+    recipe = {k: v for k, v in sorted(vars(args).items()) if not k.startswith("_")}
+    _deterministic(torch, args.threads, args.seed, device)
+    scenario = training_scenario(args.n, args.steps)
+    cfg = _dagger_config(args)
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / "train.log", "w") as logf:   # one log per training run, written as it goes
+        def log(msg):
+            logf.write(msg + "\n")
+            logf.flush()
+            if args.quiet:
+                print(msg, flush=True)
+
+        log(f"crazyflock train, device {device.type}, recipe {json.dumps(recipe)}")
+        data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed,
+                              cache=Path(args.data) if args.data else None, log=log, kick=cfg.kick,
+                              gains=gain_set(args.expert_gains))
+        model, meta = train_policy(args.model, args.L, scenario, cfg, data=data, log=log,
+                                   progress=None if not args.quiet else False, aggr=args.aggr,
+                                   hidden=args.hidden, device=device.type)
+        meta["recipe"] = recipe
+        checkpoint.save(out, model, meta)
+        log(f"wrote {out}: validation loss {meta['validation_loss']:.5f}, "
+            f"{meta['epochs']} epochs, {meta['train_seconds']:.0f}s")
+    _report(args, out, meta)
+    return 0
+
+
+def _checked(args):
+    """Every argument checked before any data is made; returns the torch device to fit on."""
+    from crazyflock.errors import UserError
     from crazyflock.learn.models import HEADS
     from crazyflock.learn.train import resolve_device
-    from crazyflock.world import training_scenario
 
     if args.L < 1:
         raise UserError(f"--L: expected >= 1, got {args.L}")
@@ -90,51 +122,37 @@ def run(args) -> int:
     for flag in ("max_minutes", "dagger_max_minutes"):
         if getattr(args, flag) is not None and getattr(args, flag) <= 0:
             raise UserError(f"--{flag.replace('_', '-')}: expected > 0, got {getattr(args, flag)}")
-    try:
-        device = resolve_device(args.device)
-    except ValueError as exc:
-        raise UserError(f"--device: {str(exc).removeprefix('device: ')}") from None
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise UserError(f"--out: {out} exists and is not a folder")
-    recipe = {k: v for k, v in sorted(vars(args).items()) if not k.startswith("_")}
-    _deterministic(torch, args.threads, args.seed, device)
-    scenario = training_scenario(args.n, args.steps)
-    out.mkdir(parents=True, exist_ok=True)
-    logf = open(out / "train.log", "w")  # one log per training run
+    try:
+        return resolve_device(args.device)
+    except ValueError as exc:
+        raise UserError(f"--device: {str(exc).removeprefix('device: ')}") from None
 
-    def log(msg):
-        logf.write(msg + "\n")
-        logf.flush()
-        if args.quiet:
-            print(msg, flush=True)
+
+def _dagger_config(args):
+    """The DAgger recipe from the arguments: epoch budgets, optional wall-clock caps."""
+    from dataclasses import replace
+
+    from crazyflock.learn.dagger import DaggerConfig
 
     cfg = DaggerConfig(expert_episodes=args.expert_episodes, iterations=args.iterations,
                        episodes_per_iter=args.episodes_per_iter, seed=args.seed,
                        kick=args.kick, expert_gains=args.expert_gains)
-    cfg = replace(cfg, fit0=replace(cfg.fit0, epochs=args.epochs,
-                                    max_seconds=_seconds(args.max_minutes)),
-                  fit_k=replace(cfg.fit_k, epochs=args.dagger_epochs,
-                                max_seconds=_seconds(args.dagger_max_minutes)))
-    log(f"crazyflock train, device {device.type}, recipe {json.dumps(recipe)}")
-    data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed,
-                          cache=Path(args.data) if args.data else None, log=log, kick=cfg.kick,
-                          gains=gain_set(args.expert_gains))
-    model, meta = train_policy(args.model, args.L, scenario, cfg, data=data, log=log,
-                               progress=None if not args.quiet else False, aggr=args.aggr,
-                               hidden=args.hidden, device=device.type)
-    meta["recipe"] = recipe
-    checkpoint.save(out, model, meta)
-    log(f"wrote {out}: validation loss {meta['validation_loss']:.5f}, "
-        f"{meta['epochs']} epochs, {meta['train_seconds']:.0f}s")
+    return replace(cfg, fit0=replace(cfg.fit0, epochs=args.epochs,
+                                     max_seconds=_seconds(args.max_minutes)),
+                   fit_k=replace(cfg.fit_k, epochs=args.dagger_epochs,
+                                 max_seconds=_seconds(args.dagger_max_minutes)))
+
+
+def _report(args, out: Path, meta: dict) -> None:
     if not args.quiet:
         print(f"wrote {out} (validation loss {meta['validation_loss']:.5f}, "
               f"{meta['train_seconds']:.0f}s)")
     if meta["time_capped_fits"]:
         print(f"warning: {meta['time_capped_fits']} fits were cut short by --max-minutes / "
               f"--dagger-max-minutes (recorded in {out / 'metadata.json'})")
-    logf.close()
-    return 0
 
 
 def _seconds(minutes):
