@@ -17,6 +17,7 @@ from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 from cflib.utils.callbacks import Syncer
+from cflib.utils.power_switch import PowerSwitch
 
 from crazyflock.radio import MockRadio
 
@@ -100,9 +101,23 @@ def test_memories_listed_in_stock_firmware_order(radio, tmp_path):
                     (5, MemoryElement.TYPE_LH, 0x1000 + 4 * 61)]
 
 
+def write_config(scf, **elements):
+    eeprom = updated(one(scf.cf, MemoryElement.TYPE_I2C))
+    eeprom.elements.update(elements)
+    syncer = Syncer()
+    eeprom.write_data(syncer.success_cb)
+    syncer.wait()
+    assert syncer.is_success
+
+
+def served(uri):
+    return uri in [u for u, _ in cflib.crtp.scan_interfaces()]
+
+
 def test_eeprom_config_block_read_write_persists(radio, tmp_path):
     """The config block holds the URI's radio settings with a valid checksum; a write is read back
-    after a reconnect and after a reboot (the EEPROM is non-volatile)."""
+    after a reconnect and after a reboot (the EEPROM is non-volatile). The radio boots with it:
+    until the reboot the drone answers on its old channel, after it on the new one only."""
     with connect(tmp_path) as scf:
         eeprom = updated(one(scf.cf, MemoryElement.TYPE_I2C))
         assert eeprom.valid
@@ -110,22 +125,47 @@ def test_eeprom_config_block_read_write_persists(radio, tmp_path):
         assert eeprom.elements["radio_channel"] == 42
         assert eeprom.elements["radio_speed"] == 1
         assert eeprom.elements["radio_address"] == 0xE7E7E7E7A3
-        eeprom.elements["radio_channel"] = 99
-        eeprom.elements["pitch_trim"] = 1.5
-        syncer = Syncer()
-        eeprom.write_data(syncer.success_cb)
-        syncer.wait()
-        assert syncer.is_success
-    for reboot in (False, True):
-        if reboot:
+        write_config(scf, radio_channel=99, pitch_trim=1.5)
+    new_uri = "radio://0/99/1M/E7E7E7E7A3"
+    for uri in (URI, new_uri):
+        if uri == new_uri:
             radio.reboot(URI)
-        with connect(tmp_path) as scf:
+        assert served(uri) and not served(new_uri if uri == URI else URI)
+        with SyncCrazyflie(uri, cf=Crazyflie(rw_cache=str(tmp_path))) as scf:
             eeprom = updated(one(scf.cf, MemoryElement.TYPE_I2C))
             assert eeprom.valid
             assert eeprom.elements["radio_channel"] == 99
             assert eeprom.elements["pitch_trim"] == pytest.approx(1.5)
             assert eeprom.elements["radio_address"] == 0xE7E7E7E7A3
             assert raw_read(scf.cf, eeprom, 0x1FFF - 4, 8) is None      # past the end: EIO
+    assert radio.uris() == [new_uri]
+
+
+def test_power_switch_cycle_boots_the_radio_on_its_new_address(radio, tmp_path):
+    """cflib's PowerSwitch (the nRF's power commands over the link): an STM power cycle reboots
+    the drone, which then answers on the address and speed its EEPROM now holds; the client on
+    the old URI loses its link. A drone whose STM is powered down answers nothing but the nRF."""
+    new_uri = "radio://0/42/2M/E7E7E7E7B4"
+    lost = threading.Event()
+    scf = connect(tmp_path)
+    scf.open_link()
+    scf.cf.connection_lost.add_callback(lambda *_: lost.set())
+    write_config(scf, radio_speed=2, radio_address=0xE7E7E7E7B4)
+    switch = PowerSwitch(URI)
+    switch.stm_power_down()
+    answered = threading.Event()
+    scf.cf.param.add_update_callback(group="cpu", name="id2", cb=lambda *_: answered.set())
+    scf.cf.param.request_param_update("cpu.id2")
+    assert not answered.wait(0.3), "a powered-down STM answered a param read"
+    switch.stm_power_up()
+    switch.close()
+    assert lost.wait(5.0), "the client on the old address kept its link"
+    scf.close_link()
+    assert served(new_uri) and not served(URI)
+    with SyncCrazyflie(new_uri, cf=Crazyflie(rw_cache=str(tmp_path))) as scf:
+        eeprom = updated(one(scf.cf, MemoryElement.TYPE_I2C))
+        assert (eeprom.elements["radio_speed"], eeprom.elements["radio_address"]) == (2, 0xE7E7E7E7B4)
+        assert scf.cf.param.get_value("cpu.id2") == str(0xE7E7E7B4)     # the new address's low word
 
 
 def test_onewire_memory_is_the_lighthouse_deck(radio, tmp_path):

@@ -125,6 +125,21 @@ def test_connect_downloads_tocs_then_hits_cache(radio, tmp_path):
             assert toc_requests == []                               # second open: cache hit
 
 
+def test_resending_as_the_crazyradio_driver_sets_it(radio, toc_cache):
+    """cflib's Crazyradio driver turns `needs_resending` off once the firmware's safelink is up
+    (cflib then starts no resend timer per request); the mock's link is a safelink, except for a
+    drone with a loss fault, whose lost requests cflib must resend. Both connects complete."""
+    radio.add_drone(uri(1))
+    radio.add_drone(uri(2), faults=FaultConfig(uplink_loss=0.02))
+    radio.install()
+    seen = {}
+    for k in (1, 2):
+        with SyncCrazyflie(uri(k), cf=Crazyflie(rw_cache=toc_cache)) as scf:
+            seen[k] = scf.cf.link.needs_resending
+            assert scf.cf.param.toc.get_element_by_complete_name("deck.bcLighthouse4") is not None
+    assert seen == {1: False, 2: True}
+
+
 def test_unknown_uri_is_not_served(radio):
     start(radio)
     drivers = cflib.crtp.CLASSES

@@ -43,7 +43,7 @@ from cflib.crazyflie.swarm import CachedCfFactory, Swarm  # noqa: E402
 from crazyflock.radio import MockRadio  # noqa: E402
 from crazyflock.radio.udp import SitlServer  # noqa: E402
 
-LINK_KEYS = ("cold_open", "cold_full", "warm_open", "warm_full")
+LINK_KEYS = ("cold_open", "cold_full", "cold_cpu", "warm_open", "warm_full", "warm_cpu")
 
 
 def cpu():
@@ -52,13 +52,15 @@ def cpu():
 
 
 def open_swarm(uris, cache):
+    """Open the links; wall seconds until open_links() returns and until every param is read, and
+    the process CPU seconds until then (cflib + mock + simulation; steadier on a loaded machine)."""
     swarm = Swarm(uris, factory=CachedCfFactory(rw_cache=cache))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), cpu()
     swarm.open_links()
     t_open = time.perf_counter() - t0
     swarm.parallel_safe(lambda scf: scf.wait_for_params())
     t_full = time.perf_counter() - t0
-    return swarm, t_open, t_full
+    return swarm, t_open, t_full, cpu() - c0
 
 
 def stream(swarm, radio, uris, seconds, rate):
@@ -132,7 +134,7 @@ def link_times(uris, repeat):
     """Seconds to open the links (and until every param is read), with an empty TOC cache and then
     with the cache it filled: a list of dicts (LINK_KEYS), one per repetition, and that cache. One
     untimed open first, so cflib's and the mock's first-use costs are not in the first figure."""
-    swarm, _, _ = open_swarm(uris, tempfile.mkdtemp(prefix="bench_radio_toc_"))
+    swarm = open_swarm(uris, tempfile.mkdtemp(prefix="bench_radio_toc_"))[0]
     swarm.close_links()
     time.sleep(0.2)
     runs = []
@@ -140,7 +142,7 @@ def link_times(uris, repeat):
         cache = tempfile.mkdtemp(prefix="bench_radio_toc_")
         row = {}
         for kind in ("cold", "warm"):
-            swarm, row[kind + "_open"], row[kind + "_full"] = open_swarm(uris, cache)
+            swarm, row[kind + "_open"], row[kind + "_full"], row[kind + "_cpu"] = open_swarm(uris, cache)
             swarm.close_links()
             time.sleep(0.2)
         runs.append(row)
@@ -152,9 +154,9 @@ def median_times(runs):
 
 
 def print_link_times(label, n, repeat, m):
-    print(f"\n[{label}] {n} links, median of {repeat}   open_links (TOCs)   +params read")
-    print(f"  cold TOC cache      {m['cold_open']:8.3f} s   {m['cold_full']:8.3f} s")
-    print(f"  cached TOC          {m['warm_open']:8.3f} s   {m['warm_full']:8.3f} s")
+    print(f"\n[{label}] {n} links, median of {repeat}   open_links (TOCs)   +params read   CPU (all)")
+    print(f"  cold TOC cache      {m['cold_open']:8.3f} s   {m['cold_full']:8.3f} s   {m['cold_cpu']:7.3f} s")
+    print(f"  cached TOC          {m['warm_open']:8.3f} s   {m['warm_full']:8.3f} s   {m['warm_cpu']:7.3f} s")
     print(f"  cold / cached       {m['cold_open'] / m['warm_open']:8.1f} x   "
           f"{m['cold_full'] / m['warm_full']:8.1f} x")
 
@@ -162,7 +164,7 @@ def print_link_times(label, n, repeat, m):
 def bench(label, radio, uris, args):
     runs, cache = link_times(uris, args.repeat)
     print_link_times(label, len(uris), args.repeat, median_times(runs))
-    swarm, _, _ = open_swarm(uris, cache)
+    swarm = open_swarm(uris, cache)[0]
     res, proc_pct, sim_pct, span = stream(swarm, radio, uris, args.seconds, args.rate)
     swarm.close_links()
     print(f"  streaming {span:.1f} s: 6-float log @10 ms + velocity setpoints @{args.rate:g} Hz")
@@ -275,12 +277,13 @@ def compare(args):
     print(f"link opening, {args.n} links: medians of {args.rounds} x {args.repeat} opens per tree, "
           f"alternated\n  baseline {base} ({git_rev(base)})\n  this     {HERE} ({git_rev(HERE)})")
     names = {"cold_open": "open_links, cold TOC cache", "warm_open": "open_links, cached TOC",
-             "cold_full": "+ params read, cold", "warm_full": "+ params read, cached"}
+             "cold_full": "+ params read, cold", "warm_full": "+ params read, cached",
+             "cold_cpu": "CPU until params read, cold", "warm_cpu": "CPU until params read, cached"}
     for label in runs["this"]:
         b, t = median_times(runs["baseline"][label]), median_times(runs["this"][label])
-        print(f"\n[{label}]                      baseline       this   this/baseline")
-        for k in ("cold_open", "warm_open", "cold_full", "warm_full"):
-            print(f"  {names[k]:28s} {b[k]:8.3f} s {t[k]:8.3f} s {t[k] / b[k]:8.2f}")
+        print(f"\n[{label}]\n  {'':30s}   baseline       this   this / baseline")
+        for k in ("cold_open", "warm_open", "cold_full", "warm_full", "cold_cpu", "warm_cpu"):
+            print(f"  {names[k]:30s} {b[k]:8.3f} s {t[k]:8.3f} s {t[k] / b[k]:8.2f}")
     return 0
 
 

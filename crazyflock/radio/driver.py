@@ -96,7 +96,7 @@ class MockDriver(CRTPDriver):
     def scan_interface(self, address=None):
         found = []
         for d in self.radio.drones:
-            if d.dropped:
+            if d.dropped or d.nrf_off:
                 continue
             if address is not None:
                 from crazyflock.radio.mock import _address_of

@@ -57,6 +57,19 @@ def config_block(channel: int, speed: int, address: int) -> bytes:
     return body + bytes([sum(body) & 0xFF])
 
 
+def parse_config_block(eeprom) -> tuple[int, int, int] | None:
+    """(channel, speed, address) of a valid config block v1 (magic, version, checksum), None
+    otherwise -- configblockeeprom.c then boots with the build's defaults."""
+    n = len(config_block(0, 0, 0))
+    block = bytes(eeprom[:n])
+    if block[:4] != CONFIG_MAGIC or sum(block[:-1]) & 0xFF != block[-1]:
+        return None
+    version, channel, speed, _, _, hi, lo = struct.unpack("<BBBffBI", block[4:-1])
+    if version != 1:
+        return None
+    return channel, speed, hi << 32 | lo
+
+
 def radio_settings(uri: str) -> tuple[int, int, int]:
     """(channel, speed code 0/1/2 = 250K/1M/2M, address) of a radio URI; firmware defaults
     (80, 2M, 0xE7E7E7E7E7) where the URI does not say."""
@@ -139,6 +152,11 @@ class DroneStore:
         self.ow = bytearray(ow_image(LIGHTHOUSE_DECK))
         self.lh_geo_stored, self.lh_cal_stored = _default_lighthouse()
         self.reboot()
+
+    def radio_config(self) -> tuple[int, int, int]:
+        """(channel, speed, address) the radio boots with: the EEPROM's config block, or the
+        firmware's defaults where the block is not valid."""
+        return parse_config_block(self.eeprom) or (80, 2, 0xE7E7E7E7E7)
 
     def reboot(self) -> None:
         """Power cycle: RAM cleared, the Lighthouse data in use loaded from storage."""

@@ -28,12 +28,14 @@ from crazyflock.radio import toc as T
 from crazyflock.radio.console import EventWatch
 from crazyflock.radio.faults import FaultConfig
 from crazyflock.radio.firmware import Firmware
-from crazyflock.radio.memory import DroneStore
+from crazyflock.radio.memory import DroneStore, radio_settings
 from crazyflock.radio.physics import HL_FLYING, HL_IDLE, HL_LANDING, HL_STOPPED, LOW_BATTERY_V, Fleet, warm_up
 
 log = logging.getLogger(__name__)
 
 TICK_S = 0.01
+# the nRF's power commands (cflib.utils.power_switch.PowerSwitch)
+PWR_ALLOFF, PWR_SYSOFF, PWR_SYSON, PWR_RESET = 0x01, 0x02, 0x03, 0xF0
 LINK_LOST_AFTER_S = 0.15      # silence before the driver reports 'Too many packets lost'
 STATS_PERIOD_S = 0.1
 
@@ -131,6 +133,8 @@ class _Drone:
     lh_started: bool = False
     lh_ended: bool = False
     low_batt_done: bool = False
+    stm_off: bool = False      # STM powered down (nRF power command): no CRTP service, motors off
+    nrf_off: bool = False      # whole platform off: nothing answers until reboot() (the button)
     rx: int = 0
     tx: int = 0
     rx_total: int = 0      # uplink packets the firmware handled
@@ -295,10 +299,13 @@ class MockRadio:
 
     def reboot(self, uri: str) -> None:
         """Power-cycle a drone: supervisor unlocked, params and log blocks back to defaults (persistent
-        params to their stored values), the console prints its boot log again."""
+        params to their stored values), the console prints its boot log again, and the radio comes
+        up with the EEPROM's config block: after a channel / speed / address write the drone
+        answers on its new radio URI only (a client on the old one loses its link)."""
         with self._lock:
             d = self._drone(uri)
             i, f = d.index, self.f
+            d.stm_off = d.nrf_off = False
             f.locked[i] = f.crashed[i] = f.tumbled[i] = False
             f.armed[i] = f.auto_arm[i]
             if d.memory is not None:
@@ -307,7 +314,30 @@ class MockRadio:
             f.ll_time[i], f.ll_prio[i], f.ll_expire[i] = -math.inf, False, -math.inf
             f.estop_wdt[i] = math.inf
             f.stab_stop[i] = False
+            if d.memory is not None:
+                self._retune(d, d.memory.radio_config())
             d.fw = Firmware(self, i, self.now(), _address_of(d.uri), d.stored_params)
+
+    def _retune(self, d: _Drone, settings) -> None:
+        """(lock held) Serve drone d on the radio URI of (channel, speed, address), as its radio
+        boots with them; unchanged where the URI already says so (or is not a radio:// URI)."""
+        url = urlparse(d.uri)
+        if url.scheme != "radio" or settings == radio_settings(d.uri):
+            return
+        channel, speed, address = settings
+        new = f"radio://{url.netloc}/{channel}/{('250K', '1M', '2M')[min(speed, 2)]}/{address:010X}"
+        other = self._by_uri.get(normalize_uri(new))
+        if other is not None and other is not d:
+            log.warning("%s: config block names %s, already another drone's; keeping %s", d.uri, new, d.uri)
+            return
+        del self._by_uri[normalize_uri(d.uri)]
+        self._by_uri[normalize_uri(new)] = d
+        d.uri = new
+        link = d.link
+        if link is not None and link.alive:       # its client still calls the old address
+            link.alive = False
+            self.connected[d.index] = False
+            self._schedule(self.now() + LINK_LOST_AFTER_S, lambda: self._report_lost(link))
 
     def counters(self, uri: str) -> dict:
         """Packet counters of one drone (for benchmarks): what its firmware handled and sent, and
@@ -415,15 +445,35 @@ class MockRadio:
         if not link.alive:
             return
         d = link.drone
+        if d.nrf_off:
+            return
+        if header & 0xF3 == 0xF3 and data[:1] == b"\xfe":     # port 15 ch 3: to the nRF, not the STM
+            return self._nrf_command(d, data)
+        if d.stm_off:
+            return
         d.rx += 1
         d.rx_total += 1
         d.fw.handle(header, data, self.now() if t is None else t)
+
+    def _nrf_command(self, d: _Drone, data: bytes) -> None:
+        """(lock held) The nRF's power commands (cflib's PowerSwitch: [0xfe, cmd, ...]), acked with
+        an echo: STM off (its services stop, motors off) / on (boots it: reboot), all off, reset to
+        firmware (reboot). Reset to the bootloader leaves the STM silent: the twin has no bootloader."""
+        cmd = data[1] if len(data) > 1 else None
+        self.emit(d.index, 0xFF, bytes(data[:2]))
+        if cmd in (PWR_ALLOFF, PWR_SYSOFF) or (cmd == PWR_RESET and data[2:3] == b"\x00"):
+            d.stm_off = True
+            d.nrf_off = cmd == PWR_ALLOFF
+            self.f.stab_stop[d.index] = True
+            self.f.armed[d.index] = False
+        elif (cmd == PWR_SYSON and d.stm_off) or (cmd == PWR_RESET and data[2:3] == b"\x01"):
+            self.reboot(d.uri)
 
     def emit(self, i: int, header: int, data: bytes) -> None:
         """Downlink from drone i (called by its firmware, lock held)."""
         d = self.drones[i]
         link = d.link
-        if link is None or not link.alive:
+        if link is None or not link.alive or d.nrf_off:
             return
         d.tx += 1
         d.tx_total += 1
@@ -556,12 +606,13 @@ class MockRadio:
         self._faults(t)
         self.f.step(t, dt)
         for i, text in self._events.poll(self.f):     # supervisor messages on the console
-            self.drones[i].fw.console(text)
+            if not self.drones[i].stm_off:
+                self.drones[i].fw.console(text)
         values = _LogValues(self)
         self._outbox = out = []       # this tick's downlink: delivered in one burst once it is built
         try:
             for d in self.drones:
-                if d.link is not None and d.link.alive:
+                if d.link is not None and d.link.alive and not d.stm_off:
                     d.fw.log_tick(t, values)
         finally:
             self._outbox = None
