@@ -80,9 +80,33 @@ def read_start_positions(path: str) -> list[tuple[str, tuple[float, float, float
 
 
 def run(args) -> int:
+    """Drones -> faults -> mock radio -> UDP server -> serve until Ctrl-C / SIGTERM / --duration."""
     from crazyflock.radio import FaultConfig, MockRadio
-    from crazyflock.radio.udp import SitlServer
 
+    starts = _starts(args)
+    faults, targets = _faults(args, len(starts))
+    radio = MockRadio(seed=args.seed)
+    for k, (uri, pos, yaw) in enumerate(starts):
+        radio.add_drone(uri, position=pos, yaw=yaw, faults=faults if k in targets else FaultConfig(),
+                        auto_arm=args.auto_arm)
+    server = _server(args, radio, starts)
+    code = 0
+    try:
+        _serve(args.duration)
+    except KeyboardInterrupt:
+        code = 130
+    finally:
+        try:
+            server.close()
+            radio.close()
+        except KeyboardInterrupt:
+            pass
+    print("sitl stopped", file=sys.stderr, flush=True)
+    return code
+
+
+def _starts(args) -> list:
+    """[(uri, start position, yaw)]: the drones of --flight, or --n in a row --spacing apart."""
     if args.flight:
         starts = read_start_positions(args.flight)
         if args.n is not None and args.n != len(starts):
@@ -95,25 +119,34 @@ def run(args) -> int:
                   for i in range(n)]
     if not 1 <= args.port <= 65535 - len(starts):
         raise UserError(f"--port: {args.port} leaves no room for {len(starts)} ports")
+    return starts
+
+
+def _faults(args, n: int):
+    """(FaultConfig from the fault flags, the drone indices it applies to)."""
+    from crazyflock.radio import FaultConfig
+
     fault_kw = {field: getattr(args, flag[2:].replace("-", "_"))
                 for flag, field, _, _ in FAULT_FLAGS
                 if getattr(args, flag[2:].replace("-", "_")) is not None}
     faults = FaultConfig.from_dict(fault_kw, where="sitl flags")
-    targets = set(range(len(starts)))
-    if args.fault_drones:
-        try:
-            targets = {int(x) for x in args.fault_drones.split(",")}
-        except ValueError:
-            raise UserError("--fault-drones: expected comma-separated indices, "
-                            f"got {args.fault_drones!r}") from None
-        bad = [k for k in targets if not 0 <= k < len(starts)]
-        if bad:
-            raise UserError(f"--fault-drones: no drone {bad[0]} (have 0..{len(starts) - 1})")
+    if not args.fault_drones:
+        return faults, set(range(n))
+    try:
+        targets = {int(x) for x in args.fault_drones.split(",")}
+    except ValueError:
+        raise UserError("--fault-drones: expected comma-separated indices, "
+                        f"got {args.fault_drones!r}") from None
+    bad = [k for k in targets if not 0 <= k < n]
+    if bad:
+        raise UserError(f"--fault-drones: no drone {bad[0]} (have 0..{n - 1})")
+    return faults, targets
 
-    radio = MockRadio(seed=args.seed)
-    for k, (uri, pos, yaw) in enumerate(starts):
-        radio.add_drone(uri, position=pos, yaw=yaw, faults=faults if k in targets else FaultConfig(),
-                        auto_arm=args.auto_arm)
+
+def _server(args, radio, starts):
+    """The started UDP server, one port per drone, its addresses printed."""
+    from crazyflock.radio.udp import SitlServer
+
     try:
         server = SitlServer(radio, host=args.host, base_port=args.port)
     except OSError as exc:
@@ -124,26 +157,20 @@ def run(args) -> int:
     for (uri, pos, _), addr in zip(starts, server.addresses):
         print(f"{addr}  <- {uri}  start {list(pos)}", flush=True)
     print(f"serving {len(starts)} simulated Crazyflies; Ctrl-C to stop", flush=True)
+    return server
 
+
+def _serve(duration) -> None:
+    """Block until SIGTERM, Ctrl-C (KeyboardInterrupt) or `duration` seconds."""
     stop = threading.Event()
     on_main = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGTERM, lambda *_: stop.set()) if on_main else None
-    code = 0
     try:
-        t_end = None if args.duration is None else time.monotonic() + args.duration
+        t_end = None if duration is None else time.monotonic() + duration
         while not stop.is_set():
             if t_end is not None and time.monotonic() >= t_end:
                 break
             stop.wait(0.2)
-    except KeyboardInterrupt:
-        code = 130
     finally:
-        try:
-            server.close()
-            radio.close()
-        except KeyboardInterrupt:
-            pass
         if old is not None:
             signal.signal(signal.SIGTERM, old)
-    print("sitl stopped", file=sys.stderr, flush=True)
-    return code
