@@ -15,7 +15,12 @@ the flight model's cost per tick with the numba kernel and with its numpy refere
 
 compares link opening only: this checkout's mock radio against the one in another checkout (e.g.
 `git worktree add /tmp/radio_base <commit>`), in child processes run alternately (baseline, this,
-baseline, ...; --rounds pairs of --repeat opens each), medians printed side by side.
+baseline, ...; --rounds pairs of --repeat opens each), medians printed side by side. Where the
+time of a link opening goes (GIL held by cflib, by the mock's packet path, by the simulation tick):
+
+    .venv/bin/py-spy record --gil -r 500 -f raw -o /tmp/links.prof -- \
+        .venv/bin/python tools/bench_radio.py --links-only --no-udp --repeat 2
+    .venv/bin/python tools/bench_radio.py --fold /tmp/links.prof
 """
 
 from __future__ import annotations
@@ -34,6 +39,8 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parents[1]
 # --tree: the checkout whose crazyflock is measured (a child of --baseline); default this one
 _TREE = Path(sys.argv[sys.argv.index("--tree") + 1]).resolve() if "--tree" in sys.argv[:-1] else HERE
+if not (_TREE / "crazyflock" / "radio").is_dir():
+    sys.exit(f"bench_radio: --tree {_TREE}: no crazyflock/radio there (a checkout is needed)")
 sys.path.insert(0, str(_TREE))
 
 import cflib.crtp  # noqa: E402
@@ -287,12 +294,36 @@ def compare(args):
     return 0
 
 
+def fold_profile(path):
+    """Shares of a `py-spy record --gil -f raw` profile of `--links-only`: where the GIL went while
+    links opened (imports and the numba warm-up left out), by the frames a sample's stack holds."""
+    shares = {"cflib": 0, "mock packet path (crazyflock/radio, not the tick)": 0,
+              "simulation tick (MockRadio._tick)": 0, "other": 0}
+    for line in Path(path).read_text().splitlines():
+        stack, _, count = line.rpartition(" ")
+        frames = stack.split(";")
+        if any("importlib" in f or "warm_up" in f or "<module>" in f for f in frames):
+            continue
+        if any("MockRadio._tick" in f for f in frames):
+            key = "simulation tick (MockRadio._tick)"
+        elif any("crazyflock/radio" in f for f in frames):
+            key = "mock packet path (crazyflock/radio, not the tick)"
+        elif any("cflib" in f for f in frames):
+            key = "cflib"
+        else:
+            key = "other"
+        shares[key] += int(count)
+    total = sum(shares.values()) or 1
+    for key, n in shares.items():
+        print(f"  {key:52s} {100.0 * n / total:5.1f} %  ({n} samples)")
+
+
 def git_rev(tree):
     res = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"], capture_output=True,
                          text=True)
-    dirty = subprocess.run(["git", "-C", str(tree), "status", "--porcelain", "--", "crazyflock"],
+    dirty = subprocess.run(["git", "-C", str(tree), "status", "--porcelain", "--", "crazyflock/radio"],
                            capture_output=True, text=True).stdout.strip()
-    return (res.stdout.strip() or "?") + (" + uncommitted changes" if dirty else "")
+    return (res.stdout.strip() or "?") + (" + uncommitted changes in crazyflock/radio" if dirty else "")
 
 
 def main(argv=None):
@@ -305,12 +336,23 @@ def main(argv=None):
     ap.add_argument("--baseline", metavar="CHECKOUT",
                     help="compare link opening with another checkout's mock radio (side by side)")
     ap.add_argument("--rounds", type=int, default=3, help="--baseline: alternated child runs per tree")
-    ap.add_argument("--tree", help=argparse.SUPPRESS)          # read before the imports (above)
-    ap.add_argument("--links-only", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--fold", metavar="PROFILE",
+                    help="print where the GIL went in a `py-spy record --gil -f raw` profile of a "
+                         "--links-only run (cflib / the mock's packet path / the simulation tick)")
+    ap.add_argument("--tree", metavar="CHECKOUT",              # read before the imports (above)
+                    help="measure another checkout's mock radio (default: this one)")
+    ap.add_argument("--links-only", action="store_true",
+                    help="only the link-opening timings, as one JSON line (what --baseline runs)")
     args = ap.parse_args(argv)
     if args.n < 1 or args.repeat < 1 or args.rounds < 1:
         print("bench_radio: --n, --repeat and --rounds must be >= 1", file=sys.stderr)
         return 2
+    if args.fold:
+        if not Path(args.fold).is_file():
+            print(f"bench_radio: --fold {args.fold}: no such file", file=sys.stderr)
+            return 2
+        fold_profile(args.fold)
+        return 0
     if args.baseline:
         return compare(args)
     cflib.crtp.init_drivers()
