@@ -18,6 +18,7 @@ import cflib.crtp
 import pytest
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
+from cflib.crazyflie.mem import MemoryElement
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
@@ -167,6 +168,9 @@ def test_deck_flags_and_new_groups_read_through_cflib(radio, cache):
         assert cf.param.get_value("deck.bcFlow2") == "0"
         assert cf.param.get_value("deck.bcLighthouse4") == "1"
         assert cf.param.get_value("ring.effect") == "6"
+        assert cf.param.get_value("ring.neffect") == "0"     # set by the LED ring's init: none fitted
+        assert cf.mem.get_mems(MemoryElement.TYPE_I2C)            # the memory list was read ...
+        assert not cf.mem.get_mems(MemoryElement.TYPE_DRIVER_LED)    # ... no LED-ring memory in it
         assert cf.param.get_value("health.startPropTest") == "0"
         n_param = sum(len(g) for g in cf.param.toc.toc.values())
         n_log = sum(len(g) for g in cf.log.toc.toc.values())

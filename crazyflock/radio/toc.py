@@ -160,7 +160,9 @@ def _log_models() -> dict[str, Callable]:
 
 
 def _param_values() -> dict[str, float]:
-    """The twin's starting values (what its physics assumes), by full name."""
+    """The twin's starting values (what its physics assumes), by full name. Values a deck driver
+    sets in its init stay at their literal default: the twin's only deck is the Lighthouse deck,
+    so e.g. ring.neffect reads 0 (ledring12Init counts the effects only when an LED ring is fitted)."""
     V: dict[str, float] = {"kalman.resetEstimation": 0, "kalman.pNAcc_xy": 0.5, "kalman.pNAcc_z": 1.0,
                            "kalman.mNBaro": 2.0, "kalman.mNGyro_rollpitch": 0.1, "kalman.mNGyro_yaw": 0.1,
                            "kalman.maxPos": 100.0, "kalman.maxVel": 10.0,
@@ -172,7 +174,7 @@ def _param_values() -> dict[str, float]:
                            "lighthouse.sweepStd2": 0.001, "lighthouse.lh2maxRate": 50,
                            "locSrv.extPosStdDev": 0.01, "locSrv.extQuatStdDev": 4.5e-3, "cpu.flash": 1024,
                            "firmware.revision0": 0x4D6F636B, "firmware.revision1": 0x2025,
-                           "system.selftestPassed": 1, "ring.effect": 6, "ring.neffect": 20,
+                           "system.selftestPassed": 1, "ring.effect": 6,
                            "sound.effect": 0, "motion.flowStdFixed": 2.0}
     for ax in ("roll", "pitch", "yaw"):
         kp, ki, kd = (6.0, 3.0, 0.0) if ax != "yaw" else (6.0, 1.0, 0.35)
