@@ -168,3 +168,30 @@ def test_ticks_csv_cells(tmp_path):
         "nan", "", "", "", "", "0")
     assert (b["packets_sent"], b["state_missed"], b["leader_x"]) == ("12345678", "2", "2.0000")
     assert (c["drone"], c["uri"], c["phase"], c["leader_x"], c["leader_vy"]) == ("nan", "u2", "land", "", "")
+
+
+def test_shaper_predicts_the_state_the_drone_will_act_on():
+    """control.predict_s: the policy's input is each position carried forward at its measured
+    velocity by its state age (at most 0.1 s) plus predict_s, whatever was commanded; 0 leaves
+    the measurement alone."""
+    from crazyflock.station.config import Control
+    from crazyflock.station.frames import FrameMap
+    from crazyflock.station.shaping import Shaper
+
+    def shaper(predict_s):
+        return Shaper(3, 0.01, Control(predict_s=predict_s), Safety(max_accel_mps2=3.0),
+                      FrameMap((0.0, 0.0), 0.5), LO, HI, 1.0)
+
+    pos = np.array([[0.0, 0.0, 1.0], [0.5, 0.5, 1.0], [0.2, 0.0, 1.0]])
+    vel = np.array([[1.0, 0.0, 0.0], [0.0, -0.5, 0.0], [np.nan, np.nan, np.nan]])
+    age = np.array([0.01, 0.5, np.nan])          # 0.5 s: carried forward 0.1 s at most
+    sh = shaper(0.04)
+    expect = [[0.05, 0.0], [0.5, 0.5 - 0.5 * 0.14], [0.2, 0.0]]
+    p, v = sh.predict(pos, vel, age)
+    np.testing.assert_allclose(p, expect)
+    np.testing.assert_array_equal(v, vel[:, :2])             # an unknown velocity stays unknown
+    sh.step(np.array([[20.0, 0.0], [0.0, 2.0], [0.0, 0.0]]), pos, np.zeros((3, 3)), np.ones(3, bool))
+    np.testing.assert_allclose(sh.predict(pos, vel, age)[0], expect)   # the command plays no part
+    p0, v0 = shaper(0.0).predict(pos, vel, age)
+    np.testing.assert_array_equal(p0, pos[:, :2])
+    np.testing.assert_array_equal(v0, vel[:, :2])

@@ -118,6 +118,9 @@ class Control(_Strict):
     # (first-order fit of the firmware-PID response on the mock: ~0.25 s; fit yours from ticks.csv)
     velocity_lead_s: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=1.0)] = 0.25
     max_position_lead_m: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=2.0)] = 0.3  # position mode
+    # the policy sees each position carried forward by its state age + this (s): the delay until
+    # a drone acts on the answer (setpoint transport, attitude loop); see docs/flying.md
+    predict_s: Annotated[float, Field(allow_inf_nan=False, ge=0.0, le=0.5)] = 0.0
     viz_hz: Annotated[float, Field(allow_inf_nan=False, gt=0.0, le=100.0)] = 20.0
 
 

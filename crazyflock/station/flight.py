@@ -364,8 +364,9 @@ class FlightRunner:
             self.policy.reset()
             self.shaper.reset(snap.pos)
         p_r, v_r = c.leader
-        pp = np.where(np.isfinite(snap.pos[:, :2]), fm.pos_to_policy(snap.pos[:, :2]), 0.0)
-        vp = np.where(np.isfinite(snap.vel[:, :2]), fm.vec_to_policy(snap.vel[:, :2]), 0.0)
+        p_w, v_w = self.shaper.predict(snap.pos, snap.vel, snap.age)     # control.predict_s
+        pp = np.where(np.isfinite(p_w), fm.pos_to_policy(p_w), 0.0)
+        vp = np.where(np.isfinite(v_w), fm.vec_to_policy(v_w), 0.0)
         obst_w = np.vstack([f.obstacles, m.lost_obstacles]) if len(m.lost_obstacles) else f.obstacles
         obst_p = fm.obstacles_to_policy(obst_w)
         prp, vrp = fm.pos_to_policy(p_r), fm.vec_to_policy(v_r)

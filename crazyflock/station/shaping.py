@@ -20,6 +20,7 @@ import numpy as np
 MAX_VEL_LEAD = 0.5      # m/s: the velocity command's largest lead over the measured velocity
 MAX_VZ = 0.3            # m/s: altitude hold speed limit
 ARENA_MARGIN = 0.05     # m: position commands stay this far inside the geofence
+MAX_PREDICT_AGE_S = 0.1  # s: an older state is carried forward no further than this
 
 
 def clamp_norm(x: np.ndarray, limit: float) -> np.ndarray:
@@ -67,6 +68,20 @@ class Shaper:
     def reset(self, pos: np.ndarray) -> None:
         self.v_cmd[:] = 0.0
         self.p_cmd[:] = _finite_or(pos[:, :2], 0.0)
+
+    def predict(self, pos: np.ndarray, vel: np.ndarray, age: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """World x, y position and velocity (N, 2) the policy is given: each drone's measured
+        position carried forward at its measured velocity by its state age plus
+        control.predict_s (0: the measurement as it is). The policy learned on a world that
+        answers its command at once; a Crazyflie answers some 50 ms later (state age, setpoint
+        transport, attitude loop), and the policy's close-range avoidance then brakes late
+        (docs/flying.md). Constant velocity on purpose: folding the last command into the
+        prediction closes a loop through the policy that oscillated tick to tick."""
+        p, v = pos[:, :2], vel[:, :2]
+        if not self.ctl.predict_s:
+            return p, v
+        h = np.clip(_finite_or(age, 0.0), 0.0, MAX_PREDICT_AGE_S) + self.ctl.predict_s
+        return p + h[:, None] * _finite_or(v, 0.0), v
 
     def step(self, u: np.ndarray, pos: np.ndarray, vel: np.ndarray, active: np.ndarray) -> Setpoints:
         """u (N, 2) policy frame; pos, vel (N, 3) measured world states (nan: unknown)."""
