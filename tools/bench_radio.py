@@ -9,7 +9,8 @@ and then with the cache it filled (ratio side by side); then, with every drone s
 --rate Hz: achieved log rate, setpoints sent and received by the firmware, all uplink packets
 (incl. cflib's 10 Hz pings) per drone, log periods missed, packets lost, and CPU (whole process --
 cflib + sender + simulation -- and the simulation thread alone) as a percentage of one core. First,
-the flight model's cost per tick with the numba kernel and with its numpy reference, side by side.
+the flight model's cost per tick with the numba kernel and with its numpy reference, side by side,
+and the mock's own work per request of each kind a link opening sends.
 
     .venv/bin/python tools/bench_radio.py --baseline /tmp/radio_base [--rounds 3]
 
@@ -215,6 +216,27 @@ def bench_kernel(n, steps=2000):
     print(f"\n[physics] {n} drones, per 10 ms tick (incl. setting {n} setpoints): {line}{ratio}")
 
 
+def bench_requests(n=20000):
+    """The mock's own work per request (one drone, its link's replies dropped): what each round trip
+    of a link opening costs the twin, apart from cflib and the thread handoffs."""
+    radio = MockRadio(seed=0)
+    radio.add_drone("radio://0/80/2M/E7E7E7E701")
+    link = radio.open_link(radio.drones[0], lambda header, data: None)
+    kinds = {"log TOC item": (0x5C, lambda k: bytes([2, k % 516 & 0xFF, k % 516 >> 8])),
+             "param TOC item": (0x2C, lambda k: bytes([2, k % 294 & 0xFF, k % 294 >> 8])),
+             "extended type": (0x2F, lambda k: bytes([7, k % 294 & 0xFF, k % 294 >> 8])),
+             "param read": (0x2D, lambda k: bytes([k % 294 & 0xFF, k % 294 >> 8]))}
+    out = []
+    for name, (header, make) in kinds.items():
+        packets = [make(k) for k in range(n)]
+        t0 = time.perf_counter()
+        for data in packets:
+            link.send(header, data)
+        out.append(f"{name} {(time.perf_counter() - t0) / n * 1e6:.1f} us")
+    radio.close()
+    print(f"\n[requests] the mock's work per request (Link.send to reply), mean of {n}: " + ", ".join(out))
+
+
 def free_base_port(n):
     import socket
     for base in range(29850, 40000, 17):
@@ -361,6 +383,7 @@ def main(argv=None):
     print(f"bench_radio: {args.n} drones, {os.cpu_count()} CPUs, python {sys.version.split()[0]}")
 
     bench_kernel(args.n)
+    bench_requests()
     radio = make_radio(args.n).install()
     bench("in-process driver", radio, radio.uris(), args)
     radio.close()
