@@ -1,8 +1,9 @@
 """The one closed-loop rollout: B seeded episodes of a scenario in the batched world, flown by a
 controller (or the expert, or DAgger's mixture of the two), the expert's label computed on every
 visited state. Evaluation (`crazyflock.evaluate.run_trials`), DAgger's data collection
-(`crazyflock.learn.data.collect`) and the benchmarks (`tools/bench_sim.py`) all run this loop
-and differ only in what they record (`on_tick`).
+(`crazyflock.learn.data.collect`), the benchmarks (`tools/bench_sim.py`) and the diagnostics
+(`tools/collision_kinds.py`, `tools/label_saturation.py`) all run this loop and differ only in
+what they record (`on_tick`).
 
 Per tick, for every episode still to be scored (running, or collided on this very tick):
 

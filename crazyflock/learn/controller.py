@@ -6,8 +6,9 @@ all B episodes x N drones per tick). The step backend is
 
 * "torch": `TorchStep`, the model's `DroneStep` in torch (cpu or cuda) -- the reference;
 * "ort": the same `DroneStep` (deploy form) exported in memory to ONNX (TorchScript exporter,
-  ~1 s) and run by ONNX Runtime: ~3x faster than torch eager on CPU at the batch sizes of
-  evaluation and DAgger (tools/bench_sim.py), checked against torch on random inputs at load;
+  ~1 s) and run by ONNX Runtime: 1.5-1.9x the closed-loop robot-steps per CPU second of torch
+  eager at N = 20 / 50 / 100 (`tools/bench_sim.py --policy`, docs/policy.md), checked against
+  torch on random inputs at load;
 * "auto" (default): "ort" for float32 on CPU when onnx / onnxruntime can export and run it,
   else "torch".
 """
