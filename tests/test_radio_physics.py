@@ -133,3 +133,31 @@ def test_contact_kernel_matches_numpy_reference(seed):
     parked = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0]])
     assert not P.contacts_numba(parked, np.zeros(2, bool)).any()      # resting pair: no crash
     assert P.contacts_numba(parked, np.array([True, False])).all()    # one spinning: both
+
+
+def test_held_planner_answer_flies_as_evaluating_every_tick():
+    """Fleet.hl_eval keeps its answer once every plan has ended (until a plan is set): the same
+    random go_to / stop sequence flown with an evaluation every tick gives identical states."""
+    def fly(hold):
+        f = P.Fleet(np.random.default_rng(0))
+        if not hold:
+            f.hl_eval = lambda t, idx=None: f._hl_eval(t, idx)
+        for i in range(4):
+            f.add((0.5 * i, 0.0, 0.0), 0.0, 4.1, 0.002, 0.0)
+        f.armed[:] = True
+        r = np.random.default_rng(5)
+        t, out = 0.0, []
+        for k in range(1500):
+            t = round(t + 0.01, 9)
+            if k % 137 == 5 and k < 1200:             # the last 3 s: every plan ended
+                f.hl_plan(int(r.integers(4)), t, r.uniform(-1, 1, 3) + [0, 0, 1.2], float(r.uniform(-90, 90)),
+                          float(r.uniform(0.3, 2.0)), linear=bool(r.integers(2)))
+            if k % 411 == 200:
+                f.hl_stop(int(r.integers(4)))
+            f.step(t, 0.01)
+            out.append(np.r_[f.p.ravel(), f.v.ravel(), f.cmd_p.ravel(), f.cmd_v.ravel()])
+        return np.array(out), f
+    held, fleet = fly(True)
+    assert fleet._hl_hold is not None                  # the held answer was in use at the end
+    np.testing.assert_array_equal(held, fly(False)[0])
+    assert held[:, 2:12:3].max() > 0.5                  # the drones did fly (z)

@@ -100,6 +100,7 @@ class Fleet:
         self.est_yaw_bias = f1()
         self.t = 0.0                  # simulated time of the state (the last step)
         self._biased = False          # some est_bias is not yet decayed
+        self._hl_hold = None          # hl_eval(t) of every drone once all plans ended (see hl_eval)
 
     # ------------------------------------------------------------------ drones
     def add(self, pos, yaw, battery_v, noise, t, auto_arm=False) -> int:
@@ -134,6 +135,7 @@ class Fleet:
         ]:
             grow(name, val)
         self.armed[i] = auto_arm
+        self._hl_hold = None
         return i
 
     # ------------------------------------------------------------- commanding
@@ -157,7 +159,20 @@ class Fleet:
 
     def hl_eval(self, t, idx=None):
         """Planner position / velocity / acceleration at time t: (N, 4) each (x, y, z, yaw).
-        Past the plan's end it holds the end point at rest (pptraj piecewise_eval)."""
+        Past the plan's end it holds the end point at rest (pptraj piecewise_eval); once every
+        drone's plan has ended the fleet's answer no longer depends on t, so it is kept until
+        a plan is set (a grounded or hovering fleet skips the evaluation each tick)."""
+        if idx is None:
+            hold = self._hl_hold
+            if hold is not None and t >= hold[0]:
+                return hold[1]
+            out = self._hl_eval(t, None)
+            # every plan ended by _hl_eval's own test: then it also has at any later time
+            self._hl_hold = (t, out) if bool(np.all(t - self.hl_t0 >= self.hl_T)) else None
+            return out
+        return self._hl_eval(t, idx)
+
+    def _hl_eval(self, t, idx):
         c = self.hl_c if idx is None else self.hl_c[idx]
         end = self.hl_end if idx is None else self.hl_end[idx]
         t0 = self.hl_t0 if idx is None else self.hl_t0[idx]
@@ -185,6 +200,7 @@ class Fleet:
         self.hl_end[i] = math.inf
         self.hl_end[i, :P] = np.cumsum(d)
         self.hl_t0[i], self.hl_T[i] = t, float(np.sum(d))
+        self._hl_hold = None
         self.hl_state[i] = HL_LANDING if landing else HL_FLYING
         self.hl_fresh[i] = True
 
