@@ -199,6 +199,26 @@ class Harness:
         return th
 
 
+def down(st: dict, early: bool) -> bool:
+    """What the scenario asserts of one drone after the flight: on the ground, motors off (and,
+    interrupted before takeoff, disarmed)."""
+    return not st["motors_on"] and st["pos"][2] < 0.05 and not (early and st["armed"])
+
+
+def settle_on_the_ground(radio, uris, early: bool, ticks: int = 300, least: int = 50) -> list[dict]:
+    """Step the mock (links closed) at least `least` ticks (what the station sent last, deferred
+    or delayed, is handled and acted on) and then until every drone is `down`, at most `ticks`
+    (3 simulated s: the firmware's 2 s watchdog acts); returns the ground truth then. A drone
+    that is down then stays down: nothing commands it once its link is closed."""
+    for k in range(ticks):
+        if k >= least:
+            truth = [radio.true_state(u) for u in uris]
+            if all(down(st, early) for st in truth):
+                return truth
+        radio.step()
+    return [radio.true_state(u) for u in uris]
+
+
 def fly_scenario(d: Path, spec: dict, policy, sc: Scenario, monkeypatch, setup=None):
     import cflib.crtp
 
@@ -228,9 +248,8 @@ def fly_scenario(d: Path, spec: dict, policy, sc: Scenario, monkeypatch, setup=N
             h.interrupt_mid_connect()
         code = runner.run()
         clock.hooks.clear()
-        for _ in range(300):                 # 3 simulated s: the firmware's watchdogs act
-            radio.step()
-        truth = [radio.true_state(u) for u in flight.uris]
+        truth = settle_on_the_ground(radio, flight.uris, early=sc.kind.startswith("sigint")
+                                     and sc.phase in EARLY)
     finally:
         radio.uninstall()
         radio.close()
