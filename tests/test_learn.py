@@ -182,21 +182,31 @@ def test_time_cap_is_reported_not_a_budget(tiny):
     assert rec["stop"] == "time cap" and rec["epochs"] == 1
 
 
-def test_cli_train_device(tmp_path):
+def _main_err(capsys, *args):
+    """`crazyflock ARGS` in this process (no second torch import): (exit code, stderr)."""
+    from crazyflock.cli import main
+
+    try:
+        code = main(list(args))
+    except SystemExit as exc:               # argparse's own errors exit like the command would
+        code = exc.code
+    return code, capsys.readouterr().err
+
+
+def test_cli_train_device(tmp_path, capsys):
     if torch.cuda.is_available():
         pytest.skip("this machine has a GPU: --device cuda would train")
-    r = _cli("train", *TINY_TRAIN, "--device", "cuda", "--out", str(tmp_path / "x"))
-    assert r.returncode == 2 and "--device: cuda requested" in r.stderr
-    assert "Traceback" not in r.stderr and not (tmp_path / "x").exists()
+    code, err = _main_err(capsys, "train", *TINY_TRAIN, "--device", "cuda", "--out", str(tmp_path / "x"))
+    assert code == 2 and "--device: cuda requested" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
 
 
-def test_cli_train_bad_arguments(tmp_path):
-    r = _cli("train", "--model", "stgnn", "--L", "0", "--out", str(tmp_path / "x"))
+def test_cli_train_bad_arguments(tmp_path, capsys):
+    r = _cli("train", "--model", "stgnn", "--L", "0", "--out", str(tmp_path / "x"))   # a real process
     assert r.returncode == 2 and "--L" in r.stderr and "Traceback" not in r.stderr
-    r = _cli("train", "--model", "gcn", "--out", str(tmp_path / "x"))
-    assert r.returncode == 2 and "Traceback" not in r.stderr
-    r = _cli("train", "--model", "stgnn", "--hidden", "30", "--out", str(tmp_path / "x"))
-    assert r.returncode == 2 and "--hidden: expected a multiple of 4" in r.stderr
-    r = _cli("train", "--model", "stgnn", "--max-minutes", "0", "--out", str(tmp_path / "x"))
-    assert r.returncode == 2 and "--max-minutes: expected > 0" in r.stderr
+    for argv, msg in ((["--model", "gcn"], "invalid choice: 'gcn'"),
+                      (["--model", "stgnn", "--hidden", "30"], "--hidden: expected a multiple of 4"),
+                      (["--model", "stgnn", "--max-minutes", "0"], "--max-minutes: expected > 0")):
+        code, err = _main_err(capsys, "train", *argv, "--out", str(tmp_path / "x"))
+        assert code == 2 and msg in err and len(err.strip().splitlines()) == 1, (argv, err)
     assert not (tmp_path / "x").exists()                    # refused before anything is written

@@ -48,7 +48,20 @@ def test_cli_saber_small(tmp_path):
     (["--controller", "models/stgnn_l3.onnx", "--precision", "float64"], "set at export"),
     (["--precision", "float16"], "invalid choice: 'float16'"),
 ])
-def test_cli_bad_arguments_one_line_exit_2(argv, msg):
+def test_cli_bad_arguments_one_line_exit_2(argv, msg, capsys):
+    """In this process (one interpreter start for all cases); the test below runs real ones."""
+    try:
+        code = main(["sim", "--no-progress", *argv])
+    except SystemExit as exc:             # argparse's own errors exit like the command would
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert msg in err and len(err.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv, msg", [(["--n", "1"], "--n"),
+                                       (["--controller", "nope/model.onnx"], "no such")])
+def test_cli_bad_arguments_in_a_real_process(argv, msg):
     r = subprocess.run([sys.executable, "-m", "crazyflock.cli", "sim", "--no-progress", *argv],
                        capture_output=True, text=True)
     assert r.returncode == 2, r.stderr
