@@ -16,6 +16,7 @@ from cflib.crazyflie.mem.deck_memory import SyncDeckMemoryManager
 from cflib.crazyflie.log import LogConfig
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
 from cflib.crazyflie.syncLogger import SyncLogger
+from cflib.crtp.crtpstack import CRTPPacket
 from cflib.utils.callbacks import Syncer
 from cflib.utils.power_switch import PowerSwitch
 
@@ -142,30 +143,44 @@ def test_eeprom_config_block_read_write_persists(radio, tmp_path):
 
 
 def test_power_switch_cycle_boots_the_radio_on_its_new_address(radio, tmp_path):
-    """cflib's PowerSwitch (the nRF's power commands over the link): an STM power cycle reboots
-    the drone, which then answers on the address and speed its EEPROM now holds; the client on
-    the old URI loses its link. A drone whose STM is powered down answers nothing but the nRF."""
+    """cflib's PowerSwitch (the nRF's power commands over the link): with the STM powered down
+    the drone answers no CRTP request; powering it up reboots it, and it then answers on the
+    address and speed its EEPROM now holds, no longer on the old URI."""
     new_uri = "radio://0/42/2M/E7E7E7E7B4"
-    lost = threading.Event()
-    scf = connect(tmp_path)
-    scf.open_link()
-    scf.cf.connection_lost.add_callback(lambda *_: lost.set())
-    write_config(scf, radio_speed=2, radio_address=0xE7E7E7E7B4)
+    with connect(tmp_path) as scf:
+        write_config(scf, radio_speed=2, radio_address=0xE7E7E7E7B4)
     switch = PowerSwitch(URI)
     switch.stm_power_down()
-    answered = threading.Event()
-    scf.cf.param.add_update_callback(group="cpu", name="id2", cb=lambda *_: answered.set())
-    scf.cf.param.request_param_update("cpu.id2")
-    assert not answered.wait(0.3), "a powered-down STM answered a param read"
+    switch.close()
+    link = cflib.crtp.get_link_driver(URI)            # a raw link: one param read, by hand
+    try:
+        link.send_packet(CRTPPacket(0x2D, bytes([0, 0])))
+        assert link.receive_packet(0.3) is None, "a powered-down STM answered a param read"
+    finally:
+        link.close()
+    switch = PowerSwitch(URI)                         # one link per drone: a new switch
     switch.stm_power_up()
     switch.close()
-    assert lost.wait(5.0), "the client on the old address kept its link"
-    scf.close_link()
     assert served(new_uri) and not served(URI)
     with SyncCrazyflie(new_uri, cf=Crazyflie(rw_cache=str(tmp_path))) as scf:
         eeprom = updated(one(scf.cf, MemoryElement.TYPE_I2C))
         assert (eeprom.elements["radio_speed"], eeprom.elements["radio_address"]) == (2, 0xE7E7E7E7B4)
         assert scf.cf.param.get_value("cpu.id2") == str(0xE7E7E7B4)     # the new address's low word
+
+
+def test_client_on_the_old_address_loses_its_link_at_reboot(radio, tmp_path):
+    lost = threading.Event()
+    with connect(tmp_path) as scf:
+        write_config(scf, radio_channel=7)
+    scf = connect(tmp_path)
+    scf.open_link()
+    try:
+        scf.cf.connection_lost.add_callback(lambda *_: lost.set())
+        radio.reboot(URI)
+        assert lost.wait(5.0), "the client on the old channel kept its link"
+    finally:
+        scf.close_link()
+    assert radio.uris() == ["radio://0/7/1M/E7E7E7E7A3"]
 
 
 def test_onewire_memory_is_the_lighthouse_deck(radio, tmp_path):
