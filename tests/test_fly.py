@@ -3,7 +3,9 @@
 The policy here is a hand-built linear DroneStep ONNX graph (u = X_i W: neighbour and obstacle
 repulsion, damping, pull to the leader), so these tests need no trained model; it goes through
 the same PolicyRunner as the shipped STGNN. Most flights run with --lockstep (simulated clock:
-faster than real time, no timing flakes); a few stay in real time to keep exercising real timing
+faster than real time, no timing flakes), most of those through crazyflock.cli.main in this
+process (fly_here: no interpreter start per flight; the same-seed flights stay separate
+processes, as an operator would run them); a few stay in real time to keep exercising real timing
 and real signals: the completed flight (module fixture: completion, the log, the .rrd), SIGINT
 mid-flight and before takeoff, and the second SIGINT. tests/test_fault_campaign.py has the
 seeded fault scenarios.
@@ -14,6 +16,7 @@ from __future__ import annotations
 import copy
 import csv
 import json
+import logging
 import os
 import signal
 import subprocess
@@ -115,11 +118,41 @@ def env(cache: Path) -> dict:
     return e
 
 
+def _fly_args(args, lockstep: bool) -> list[str]:
+    args = [*map(str, args)]
+    return args + (["--lockstep"] if lockstep and "--dry-run" in args else [])
+
+
 def fly(args, cache, timeout=150, lockstep=True):
     """`crazyflock fly ARGS` in a subprocess; a dry run in lockstep unless lockstep=False."""
-    args = [*map(str, args)] + (["--lockstep"] if lockstep and "--dry-run" in map(str, args) else [])
+    args = _fly_args(args, lockstep)
     return subprocess.run([sys.executable, "-m", "crazyflock.cli", "fly", *args],
                           capture_output=True, text=True, timeout=timeout, env=env(cache), cwd=ROOT)
+
+
+@pytest.fixture
+def fly_here(monkeypatch, capsys):
+    """`crazyflock fly ARGS` in this process (crazyflock.cli.main), as fly() returns it: the same
+    exit code and output, without an interpreter start, the imports and the policy's and numba's
+    loading per flight. Puts back the process's signal handlers and root log level."""
+    from crazyflock.cli import main
+
+    def run(args, cache, lockstep=True):
+        args = _fly_args(args, lockstep)
+        monkeypatch.setenv("CRAZYFLOCK_TOC_CACHE", str(cache))
+        handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+        level = logging.getLogger().level
+        try:
+            code = main(["fly", *args])
+        except SystemExit as exc:          # argparse's own errors exit like the command would
+            code = exc.code
+        finally:
+            for s, h in handlers.items():
+                signal.signal(s, h)
+            logging.getLogger().setLevel(level)
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(["crazyflock", "fly", *args], code, out, err)
+    return run
 
 
 def rows(log_dir: Path) -> list[dict]:
@@ -289,9 +322,9 @@ def test_lockstep_same_seed_same_flight(tmp_mod, model, cache):
     assert (logs[0] / "ticks.csv").read_bytes() != (logs[2] / "ticks.csv").read_bytes()   # seed 1
 
 
-def test_lockstep_needs_dry_run(tmp_mod, model, cache):
+def test_lockstep_needs_dry_run(tmp_mod, model, cache, fly_here):
     path = test_flight(tmp_mod, model, name="lsreal")
-    r = fly([path, "--lockstep", "--yes"], cache)
+    r = fly_here([path, "--lockstep", "--yes"], cache)
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.strip() == "crazyflock fly: error: --lockstep: only with --dry-run (a simulated " \
                                "clock needs the mock radio)"
@@ -339,31 +372,31 @@ def test_dropped_link_the_others_land(tmp_mod, model, cache, monkeypatch):
             assert not st["crashed"], (uri, st)
 
 
-def test_low_battery_in_flight_lands(tmp_mod, model, cache):
+def test_low_battery_in_flight_lands(tmp_mod, model, cache, fly_here):
     path = test_flight(tmp_mod, model, name="lowbattfly",
                        dry_run={"drones": {"radio://0/80/2M/E7E7E7E702": {"low_battery_at_s": 11.5}}})
     log = tmp_mod / "log_lowbattfly"
-    r = fly([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
     assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-3000:]
     s = json.loads((log / "summary.json").read_text())
     assert s["reason"].startswith("cf02: battery") and s["landed"] == 6 and not s["completed"]
 
 
-def test_geofence_breach_lands(tmp_mod, model, cache):
+def test_geofence_breach_lands(tmp_mod, model, cache, fly_here):
     # the leader heads for the y = 0.5 fence: the flock around it crosses the fence
     path = test_flight(tmp_mod, model, name="fence", arena={"max": [2.5, 0.5, 1.6]},
                        leader={"waypoints": [[1.6, 0.45]]})
     log = tmp_mod / "log_fence"
-    r = fly([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
     assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-3000:]
     s = json.loads((log / "summary.json").read_text())
     assert "geofence breach" in s["reason"] and s["landed"] == 6 and s["completed"] is False
 
 
-def test_preflight_low_battery_stops_before_arming(tmp_mod, model, cache):
+def test_preflight_low_battery_stops_before_arming(tmp_mod, model, cache, fly_here):
     path = test_flight(tmp_mod, model, name="lowbatt", dry_run={"battery_v": 3.5})
     log = tmp_mod / "log_lowbatt"
-    r = fly([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
     assert r.returncode == 3, r.stdout + r.stderr
     assert "cf01: battery 3.50 V on the ground, need >= 3.70 V (safety.min_battery_v + 0.3)" in r.stdout
     assert "Waiting for estimator" not in r.stdout     # cflib's progress prints are filtered
@@ -381,15 +414,15 @@ def test_real_flight_asks_for_confirmation(tmp_mod, model, cache):
     assert "pass --yes" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_simulation_only_flight_needs_dry_run(tmp_mod, model, cache):
+def test_simulation_only_flight_needs_dry_run(tmp_mod, model, cache, fly_here):
     path = test_flight(tmp_mod, model, name="simonly", simulation_only=True)
-    r = fly([path, "--yes"], cache)
+    r = fly_here([path, "--yes"], cache)
     assert r.returncode == 2
     assert r.stderr.strip() == (f"crazyflock fly: error: {path}:simulation_only: this flight is "
                                 "for the mock radio only; run it with --dry-run")
 
 
-def test_bad_firmware_param_stops_before_arming(tmp_mod, model, cache):
+def test_bad_firmware_param_stops_before_arming(tmp_mod, model, cache, fly_here):
     pf = tmp_mod / "bad_params.yaml"
     pf.write_text("all:\n  stabilizer.estimator: 2\n  stabilizer.notAParam: 1\n")
     path = test_flight(tmp_mod, model, name="badparam", firmware_params=str(pf))
@@ -400,7 +433,7 @@ def test_bad_firmware_param_stops_before_arming(tmp_mod, model, cache):
         d.pop("type", None)
     path.write_text(yaml.safe_dump(spec))
     log = tmp_mod / "log_badparam"
-    r = fly([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
     assert r.returncode == 3, r.stdout + r.stderr
     assert "stabilizer.notAParam: unknown parameter (not in this drone's firmware TOC)" in r.stdout
     s = json.loads((log / "summary.json").read_text())
@@ -419,10 +452,10 @@ def test_six_obstacle_dry_run_with_the_shipped_policy(tmp_path):
     assert s["dmin"] >= s["min_separation_limit"]
 
 
-def test_position_setpoint_mode_completes(tmp_mod, model, cache):
+def test_position_setpoint_mode_completes(tmp_mod, model, cache, fly_here):
     path = test_flight(tmp_mod, model, name="posmode", control={"setpoint": "position"})
     log = tmp_mod / "log_posmode"
-    r = fly([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     s = json.loads((log / "summary.json").read_text())
     assert s["completed"] and s["landed"] == 6 and s["collisions"] == 0
@@ -431,13 +464,13 @@ def test_position_setpoint_mode_completes(tmp_mod, model, cache):
 
 
 @pytest.mark.parametrize("action", ["stop", pytest.param("land", marks=pytest.mark.slow)])
-def test_lighthouse_dropout_drops_that_drone(tmp_mod, model, cache, action):
+def test_lighthouse_dropout_drops_that_drone(tmp_mod, model, cache, action, fly_here):
     path = test_flight(tmp_mod, model, name=f"lhdrop_{action}",
                        safety={"on_position_lost": action}, dry_run={"drones": {
                            "radio://0/80/2M/E7E7E7E705": {"lighthouse_dropout_at_s": 12.0,
                                                           "lighthouse_dropout_s": 30.0}}})
     log = tmp_mod / f"log_lhdrop_{action}"
-    r = fly([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
     assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-3000:]
     s = json.loads((log / "summary.json").read_text())
     assert s["dropped_drones"] == ["cf05"] and "position variance" in s["reason"]
