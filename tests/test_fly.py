@@ -444,8 +444,10 @@ def test_bad_firmware_param_stops_before_arming(tmp_mod, model, cache, fly_here)
 @pytest.mark.skipif(not (ROOT / "models" / "stgnn_l3.onnx").exists(),
                     reason="models/stgnn_l3.onnx not built yet")
 def test_six_obstacle_dry_run_with_the_shipped_policy(tmp_path):
+    """The README's flight with the shipped policy, in lockstep (what it flies, not its timing:
+    the real-time flights above keep the wall clock's deadlines exercised)."""
     log = tmp_path / "log"
-    r = fly([SIX, "--dry-run", "--log-dir", log], tmp_path / "toc", timeout=300, lockstep=False)
+    r = fly([SIX, "--dry-run", "--log-dir", log], tmp_path / "toc", timeout=300)
     s = json.loads((log / "summary.json").read_text())
     assert r.returncode == 0, (s.get("reason"), r.stdout[-2000:])
     assert s["completed"] and s["landed"] == 6 and s["collisions"] == 0
