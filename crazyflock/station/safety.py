@@ -79,16 +79,14 @@ def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max
     out: list[Finding] = []
     lost = active & (snap.lost | (snap.age > safety.link_timeout_s) | ~np.isfinite(snap.pos).all(1))
     var_bad = active & ~lost & np.isfinite(snap.var) & (snap.var > safety.max_position_variance)
-    if lost.any():
-        for i in np.flatnonzero(lost):
-            why = ("link lost" if snap.lost[i] else
-                   f"no state for {snap.age[i] * 1000:.0f} ms (link_timeout_s {safety.link_timeout_s:g})")
-            out.append(Finding(DROP, f"{labels[i]}: {why}", [int(i)]))
-    if var_bad.any():
-        for i in np.flatnonzero(var_bad):
-            out.append(Finding(DROP, f"{labels[i]}: position variance {snap.var[i]:.3g} m^2 above "
-                               f"{safety.max_position_variance:g} (Lighthouse lost?)", [int(i)],
-                               position_lost=True))
+    for i in np.flatnonzero(lost):
+        why = ("link lost" if snap.lost[i] else
+               f"no state for {snap.age[i] * 1000:.0f} ms (link_timeout_s {safety.link_timeout_s:g})")
+        out.append(Finding(DROP, f"{labels[i]}: {why}", [int(i)]))
+    for i in np.flatnonzero(var_bad):
+        out.append(Finding(DROP, f"{labels[i]}: position variance {snap.var[i]:.3g} m^2 above "
+                           f"{safety.max_position_variance:g} (Lighthouse lost?)", [int(i)],
+                           position_lost=True))
     ok = active & ~lost & ~var_bad
     if not airborne:
         return out
