@@ -78,6 +78,12 @@ def test_tiny_study_on_local_processes(local_study):
     assert set(cells) == {("expert", None, 20), ("saber", None, 20), ("stgnn_l1", 0, 20),
                           ("stgnn_l1", 1, 20)}
     assert all(c["trials"] == 2 and c["steps"] == 30 for c in cells.values())
+    for f in (local_study / "cells").iterdir():   # each cell also kept on its own, with its key
+        cell = json.loads(f.read_text())
+        key = cell["key"]
+        assert cells[(key["controller"], key["train_seed"], key["n"])] == cell["summary"]
+        assert ("weights_sha256" in key) == (key["controller"] == "stgnn_l1")
+    assert len(list((local_study / "cells").iterdir())) == len(cells)
     w0, w1 = (_weights(local_study / f"seed{s}" / "stgnn_l1") for s in (0, 1))
     assert any(not torch.equal(w0[k], w1[k]) for k in w0)     # the seeds are different trainings
     meta = json.loads((local_study / "seed1" / "stgnn_l1" / "metadata.json").read_text())
@@ -120,8 +126,19 @@ def test_resume_keeps_finished_trainings_and_retrains_another_recipe(local_study
     doc = json.loads(meta.read_text())
     doc["recipe"]["epochs"] = 2
     meta.write_text(json.dumps(doc))
+    (out / "cells").mkdir()   # the finished cells, each marked; one evaluated with other trials
+    for f in (local_study / "cells").iterdir():
+        cell = json.loads(f.read_text())
+        cell["summary"]["MARK"] = "cached"
+        cell["key"]["trials"] += f.name == "stgnn_l1_seed0_n20.json"
+        (out / "cells" / f.name).write_text(json.dumps(cell))
     data = str(tmp_path / "expert_{seed}.npz")
     assert train_all.main(["--out", str(out), "--data", data, "--resume", *TINY, *TINY_TRAIN]) == 0
+    _, resumed = _cells(out)
+    assert resumed[("stgnn_l1", 0, 20)].get("MARK") is None         # another key: flown again
+    assert resumed[("expert", None, 20)]["MARK"] == "cached"         # same key: kept
+    # seed 1 was retrained with its recipe back, the same weights bit for bit: its cell is kept
+    assert resumed[("stgnn_l1", 1, 20)]["MARK"] == "cached"
     log = {s: (out / f"seed{s}" / "stgnn_l1" / "train.log").read_text() for s in (0, 1)}
     assert "MARK: copied" in log[0]              # kept: same recipe
     assert "MARK: copied" not in log[1]          # trained again: another recipe

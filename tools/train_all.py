@@ -13,7 +13,9 @@ One `crazyflock train` per model and seed, `--jobs` at a time, one torch thread 
 OUT/seed<s>/<model> for s = 0..K-1. --evaluate then flies every trained model, the expert and
 Olfati-Saber at N = --sizes (`--trials` seeded trials, evaluation seed 0: the cells of
 `crazyflock sim`) and writes OUT/cells.json, which `tools/reproduce_tables.py --study OUT`
-turns into Tables I / II with mean +- std over the training seeds.
+turns into Tables I / II with mean +- std over the training seeds. Locally, a model's cells run
+as soon as it is trained and each is kept in OUT/cells/ (with what it depends on: settings and
+the weights' sha256), so `--resume` continues a stopped study without redoing finished work.
 
 Recipes (--recipe): "shipped" gives each model the epoch budget its shipped folder ran under
 (the former wall-clock budgets' epochs, from their metadata.json; STGNN L=3 with sum
@@ -40,7 +42,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -194,30 +196,113 @@ def cells_of(args, todo) -> list[tuple]:
     return sorted(cells, key=lambda c: -c[3])   # largest swarms first: better balance
 
 
+def cell_key(cell, args, gains: str, folder: str | None) -> dict:
+    """What a cell's result depends on: its controller, N, the evaluation settings and, for a
+    trained model, the sha256 of its weights (a retrained model with other weights is a new cell)."""
+    import hashlib
+
+    key = dict(controller=cell[0], train_seed=cell[1], n=cell[3], trials=args.trials,
+               eval_seed=args.eval_seed, eval_steps=args.eval_steps, expert_gains=gains)
+    if folder is not None:
+        key["weights_sha256"] = hashlib.sha256((Path(folder) / "weights.pt").read_bytes()).hexdigest()
+    return key
+
+
+def cell_file(out: str, cell) -> Path:
+    """OUT/cells/<controller>[_seed<s>]_n<N>.json: one evaluated cell, written when it is done."""
+    seed = "" if cell[1] is None else f"_seed{cell[1]}"
+    return Path(out) / "cells" / f"{cell[0]}{seed}_n{cell[3]}.json"
+
+
+def cached_cell(out: str, cell, key: dict) -> dict | None:
+    """--resume: a cell already evaluated with this very key (else None: evaluate it again)."""
+    path = cell_file(out, cell)
+    if not path.is_file():
+        return None
+    doc = json.loads(path.read_text())
+    return doc["summary"] if doc.get("key") == key else None
+
+
 def run_local(args, todo, gains: str):
-    """Trainings in `--jobs` threads (each a subprocess), then the cells in `--jobs` processes."""
+    """Trainings (each a subprocess) and cells (spawned processes), `--jobs` at a time; a model's
+    cells start as soon as it is trained (before trainings still waiting) and every cell is
+    written to OUT/cells/ and OUT/cells.json when it is done, so a study stopped half-way keeps
+    what it evaluated and `--resume` reuses it."""
+    import queue
+    import threading
+
     data = {}
     for s in sorted({j["seed"] for j in todo}):
         data[s] = (Path(args.data.format(seed=s)) if args.data else
                    ROOT / "data" / f"expert_{gains}_seed{s}.npz")
         build_data(data[s], args.extra, s)
-    def train(job):
-        return (args.resume and finished_training(job)) or train_job(job, str(data[job["seed"]]))
+    work = queue.PriorityQueue()    # (priority, order, task): cells 0 before trainings 1
+    order = iter(range(10**9))
+    lock = threading.Lock()
+    recs, results = {}, {}
+    # spawn: a forked child of a process whose numba / torch threads already run can die
+    pool = ProcessPoolExecutor(max_workers=max(args.jobs, 1),
+                               mp_context=multiprocessing.get_context("spawn"))
 
-    with ThreadPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
-        recs = list(pool.map(train, todo))
-    codes = [report(r, j["out"]) for r, j in zip(recs, todo)]
-    results = {}
+    def done_cell(cell, key, summary):
+        with lock:
+            results[cell] = summary
+            path = cell_file(args.out, cell)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps(dict(key=key, summary=summary), indent=1))
+            write_cells(Path(args.out) / "cells.json", args,
+                        [recs[i] for i in sorted(recs)], results, gains, quiet=True)
+
+    def evaluate(cell, folder):
+        key = cell_key(cell, args, gains, folder)
+        summary = args.resume and cached_cell(args.out, cell, key)
+        if not summary:
+            summary = pool.submit(evaluate_cell, folder or cell[0], cell[3], args.trials,
+                                  args.eval_seed, args.eval_steps, gains).result()
+        done_cell(cell, key, summary)
+
+    def train(i, job):
+        rec = (args.resume and finished_training(job)) or train_job(job, str(data[job["seed"]]))
+        with lock:
+            recs[i] = rec
+        if args.evaluate and rec["returncode"] == 0:
+            for cell in cells_of(args, [job]):
+                if cell[2] is not None:
+                    work.put((0, next(order), lambda c=cell: evaluate(c, job["out"])))
+
+    for i, job in enumerate(todo):
+        work.put((1, next(order), lambda i=i, job=job: train(i, job)))
     if args.evaluate:
-        cells = [c for c in cells_of(args, todo) if c[2] is None or recs[c[2]]["returncode"] == 0]
-        specs = [c[0] if c[2] is None else todo[c[2]]["out"] for c in cells]
-        # spawn: a forked child of a process whose numba / torch threads already run can die
-        with ProcessPoolExecutor(max_workers=max(args.jobs, 1),
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = [pool.submit(evaluate_cell, s, c[3], args.trials, args.eval_seed,
-                                   args.eval_steps, gains) for s, c in zip(specs, cells)]
-            for c, f in zip(cells, futures):
-                results[c] = f.result()
+        for cell in cells_of(args, []):
+            work.put((0, next(order), lambda c=cell: evaluate(c, None)))
+
+    errors = []
+
+    def worker():
+        while True:
+            task = work.get()[2]
+            try:
+                if task is None:
+                    return
+                task()
+            except BaseException as exc:   # the study goes on; raised once all is done
+                errors.append(exc)
+            finally:
+                work.task_done()
+
+    threads = [threading.Thread(target=worker, daemon=True) for _ in range(max(args.jobs, 1))]
+    for t in threads:
+        t.start()
+    try:
+        work.join()
+    finally:
+        for _ in threads:
+            work.put((2, next(order), None))
+        pool.shutdown(cancel_futures=True)
+    if errors:
+        raise errors[0]
+    recs = [recs[i] for i in range(len(todo))]
+    codes = [report(r, j["out"]) for r, j in zip(recs, todo)]
     return codes, recs, results
 
 
@@ -331,7 +416,7 @@ def estimate(args, todo) -> None:
           "cores (validation, DAgger rollouts and the cells come on top)")
 
 
-def write_cells(path: Path, args, recs, results, gains: str) -> None:
+def write_cells(path: Path, args, recs, results, gains: str, quiet: bool = False) -> None:
     """OUT/cells.json: the study's settings, every training's wall time and every cell."""
     doc = dict(recipe=args.recipe, seeds=args.seeds, trials=args.trials,
                eval_seed=args.eval_seed, eval_steps=args.eval_steps, expert_gains=gains,
@@ -342,8 +427,11 @@ def write_cells(path: Path, args, recs, results, gains: str) -> None:
                       for c, s in sorted(results.items(), key=lambda x: (x[0][3], x[0][0],
                                                                            x[0][1] or 0))])
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(doc, indent=1))
-    print(f"wrote {path} ({len(results)} cells)", flush=True)
+    tmp = path.with_suffix(".tmp")   # a reader never sees half a file
+    tmp.write_text(json.dumps(doc, indent=1))
+    tmp.replace(path)
+    if not quiet:
+        print(f"wrote {path} ({len(results)} cells)", flush=True)
 
 
 def parse(argv):
