@@ -1,12 +1,12 @@
 """Piecewise 7th-order polynomials (the firmware's poly4d): the one home of their math.
 
-The twin's high-level planner (crazyflock.radio.trajectory), the station's trajectory leader and
-takeoff / landing choreography (crazyflock.station) and tools/make_trajectories.py all use this
-module: `evaluate` and `poly7` are the planner's maths, `PolyTrajectory` a whole trajectory as
-Crazyswarm's poly CSV files hold it (uav_trajectories' output, read by Crazyswarm2's
-`Trajectory.loadcsv`): one row per piece, `Duration,x^0..x^7,y^0..y^7,z^0..z^7,yaw^0..yaw^7`,
-ascending power-basis coefficients in the piece's local time, metres and radians, an optional
-header row. Pure numpy: no cflib, no radio.
+The twin's high-level planner (crazyflock.radio.trajectory, .physics), the station's trajectory
+leader and takeoff / landing choreography (crazyflock.station) and tools/make_trajectories.py all
+use this module: `evaluate`, `piecewise` and `poly7` are the planner's maths (one piece, a plan of
+pieces, a segment's piece), `PolyTrajectory` a whole trajectory as Crazyswarm's poly CSV files
+hold it (uav_trajectories' output, read by Crazyswarm2's `Trajectory.loadcsv`): one row per piece,
+`Duration,x^0..x^7,y^0..y^7,z^0..z^7,yaw^0..yaw^7`, ascending power-basis coefficients in the
+piece's local time, metres and radians, an optional header row. Pure numpy: no cflib, no radio.
 """
 
 from __future__ import annotations
@@ -37,6 +37,21 @@ def evaluate(c, tau):
     basis[:, 2:, 2] = _D2 * pw[:, :-1]
     out = np.matmul(c, basis)                                # (N, A, 3)
     return out[..., 0], out[..., 1], out[..., 2]
+
+
+def piecewise(c, ends, tau):
+    """Position, velocity, acceleration (N, A) each of piecewise polynomials at times tau (N,)
+    since their start, which the caller has clipped to the plan (pptraj piecewise_eval): a time
+    falls in the first piece that ends at or after it, past the last in the last. c (N, P, A, 8)
+    and cumulative end times ends (N, P) (inf: an unused slot), one plan per time, or (P, A, 8)
+    and (P,): one plan for every time."""
+    tau = np.asarray(tau, float)
+    if c.ndim == 4 and c.shape[1] == 1:            # every plan is one piece (go_to, takeoff, land)
+        return evaluate(c[:, 0], tau)
+    k = np.minimum((ends < tau[:, None]).sum(axis=-1), c.shape[-3] - 1)
+    rows = (np.arange(len(k)),) if c.ndim == 4 else ()
+    start = np.where(k > 0, ends[(*rows, np.maximum(k - 1, 0))], 0.0)
+    return evaluate(c[(*rows, k)], tau - start)
 
 
 def poly7(p0, v0, a0, p1, v1, a1, T):
@@ -79,10 +94,7 @@ class PolyTrajectory:
         """Position and velocity (T, 4) each at trajectory times t (T,); held at rest before the
         start and after the end (the planner's piecewise_eval)."""
         t_in = np.atleast_1d(np.asarray(t, float))
-        t = np.clip(t_in, 0.0, self.duration)
-        k = np.minimum(np.searchsorted(self._ends, t, side="left"), self.pieces - 1)
-        start = np.where(k > 0, self._ends[np.maximum(k - 1, 0)], 0.0)
-        p, v, _ = evaluate(self.coeffs[k], t - start)
+        p, v, _ = piecewise(self.coeffs, self._ends, np.clip(t_in, 0.0, self.duration))
         v[(t_in < 0.0) | (t_in > self.duration)] = 0.0
         return p, v
 

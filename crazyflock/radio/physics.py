@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 
+from crazyflock.poly import piecewise
 from crazyflock.radio import trajectory as TR
 
 G = 9.81
@@ -177,14 +178,7 @@ class Fleet:
         end = self.hl_end if idx is None else self.hl_end[idx]
         t0 = self.hl_t0 if idx is None else self.hl_t0[idx]
         T = self.hl_T if idx is None else self.hl_T[idx]
-        tau = np.minimum(np.maximum(t - t0, 0.0), T)
-        if c.shape[1] == 1:
-            p, v, a = TR.evaluate(c[:, 0], tau)
-        else:
-            k = np.minimum((end < tau[:, None]).sum(axis=1), c.shape[1] - 1)
-            rows = np.arange(len(k))
-            start = np.where(k > 0, end[rows, np.maximum(k - 1, 0)], 0.0)
-            p, v, a = TR.evaluate(c[rows, k], tau - start)
+        p, v, a = piecewise(c, end, np.minimum(np.maximum(t - t0, 0.0), T))
         done = (t - t0 >= T)[:, None]
         return p, np.where(done, 0.0, v), np.where(done, 0.0, a)
 
