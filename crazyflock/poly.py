@@ -3,7 +3,8 @@
 The twin's high-level planner (crazyflock.radio.trajectory, .physics), the station's trajectory
 leader and takeoff / landing choreography (crazyflock.station) and tools/make_trajectories.py all
 use this module: `evaluate`, `piecewise` and `poly7` are the planner's maths (one piece, a plan of
-pieces, a segment's piece), `PolyTrajectory` a whole trajectory as Crazyswarm's poly CSV files
+pieces, a segment's piece), `path_fault` where a flown path leaves the arena or nears a post,
+`PolyTrajectory` a whole trajectory as Crazyswarm's poly CSV files
 hold it (uav_trajectories' output, read by Crazyswarm2's `Trajectory.loadcsv`): one row per piece,
 `Duration,x^0..x^7,y^0..y^7,z^0..z^7,yaw^0..yaw^7`, ascending power-basis coefficients in the
 piece's local time, metres and radians, an optional header row. Pure numpy: no cflib, no radio.
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -68,6 +70,30 @@ def poly7(p0, v0, a0, p1, v1, a1, T):
     z = np.zeros_like(np.asarray(p0, float))
     rhs = np.stack([p0, v0, a0, z, p1, v1, a1, z], axis=0)   # (8, A)
     return np.linalg.solve(np.array(rows), rhs).T
+
+
+class PathFault(NamedTuple):
+    """Where a flown path first goes wrong (`path_fault`)."""
+    sample: int                  # the first sample outside the box, or the one closest to the post
+    post: int | None = None      # None: it leaves the box; else the row of posts it nears
+    clear: float = 0.0           # m from that post's edge at `sample` (negative: inside it)
+
+
+def path_fault(q, lo, hi, posts, clearance) -> PathFault | None:
+    """The first thing wrong with a flown path q (T, D) (x, y first), or None: a sample outside
+    the box lo..hi (D,) each (lo None: no box), else the first of posts (M, 3: x, y, radius) whose
+    edge it passes closer than `clearance` to. The one check of a takeoff / landing path: the
+    flight file's validation (every drone's path) and the landing's (from where each drone is)."""
+    if lo is not None:
+        out = np.flatnonzero(((q < lo) | (q > hi)).any(axis=1))
+        if len(out):
+            return PathFault(int(out[0]))
+    for m, (cx, cy, r) in enumerate(np.asarray(posts, float).reshape(-1, 3)):
+        clear = np.hypot(q[:, 0] - cx, q[:, 1] - cy) - r
+        k = int(np.argmin(clear))
+        if clear[k] < clearance:
+            return PathFault(k, m, float(clear[k]))
+    return None
 
 
 class TrajectoryFileError(ValueError):

@@ -150,6 +150,10 @@ CASES = [
                                                                {"center": [-1.2, 0.0], "radius": 0.1}]}),
      "takeoff.trajectory: {tmp}/up.csv: drones[4] passes 0.00 m from obstacles[1]'s edge at "
      "t = 1.00 s (keep 0.075 m clear)"),
+    # x = -0.6 t^2 + 0.2 t^3 (0.8 m in -x): drones[0], from x = -1.8, is past -2.5 first at t = 1.56 s
+    ("takeoff leaves the arena", _takeoff([row(2.0, x=(0.0, 0.0, -0.6, 0.2), z=RISE_Z)]),
+     "takeoff.trajectory: {tmp}/up.csv: drones[0] leaves the arena at t = 1.56 s, at "
+     "(-2.50, -0.30, 0.53)"),
     ("takeoff too fast", _takeoff(RISE, timescale=0.5),
      "takeoff.trajectory: {tmp}/up.csv: the takeoff reaches 0.93 m/s at t = 0.67 s, not below "
      "safety.max_speed_mps (0.8): raise its timescale"),

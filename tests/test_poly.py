@@ -1,8 +1,10 @@
-"""crazyflock.poly.piecewise: the one piece lookup of the station's trajectories and the twin's planner."""
+"""crazyflock.poly on hand-computed cases: `piecewise`, the one piece lookup of the station's trajectories
+and the twin's planner; `path_fault`, the one takeoff / landing path check of config and mission."""
 
 import numpy as np
+import pytest
 
-from crazyflock.poly import ORDER, PolyTrajectory, piecewise
+from crazyflock.poly import ORDER, PathFault, PolyTrajectory, path_fault, piecewise
 
 
 def _two_pieces():
@@ -42,3 +44,16 @@ def test_trajectory_state_holds_at_rest_outside_its_time():
     p, v = PolyTrajectory(c, np.diff(ends, prepend=0.0)).state(np.array([-1.0, 2.0, 3.0, 9.0]))
     np.testing.assert_allclose(p[:, 0], [1.0, 3.0, 5.0, 5.0])
     np.testing.assert_allclose(v[:, 0], [0.0, 2.0, 2.0, 0.0])
+
+
+def test_path_fault_box_first_then_the_first_post_it_nears():
+    q = np.column_stack([np.linspace(0.0, 2.0, 5), np.zeros(5)])      # x 0, 0.5 .. 2 along y = 0
+    posts = np.array([[5.0, 0.0, 0.1], [1.0, 0.3, 0.1], [1.5, 0.0, 0.2]])
+    lo, hi = np.array([-1.0, -1.0]), np.array([1.8, 1.0])
+    assert path_fault(q, lo, hi, posts, 0.5) == PathFault(4)           # x = 2 > 1.8: the box comes first
+    f = path_fault(q, None, None, posts, 0.25)                         # post 1: 0.3 - 0.1 = 0.2 m at x = 1
+    assert (f.sample, f.post) == (2, 1) and f.clear == pytest.approx(0.2)
+    f = path_fault(q, None, None, posts, 0.15)                         # post 2: -0.2 m, inside it
+    assert (f.sample, f.post) == (3, 2) and f.clear == pytest.approx(-0.2)
+    assert path_fault(q, lo - 1, hi + 1, posts[:1], 0.15) is None
+    assert path_fault(q, lo - 1, hi + 1, np.zeros((0, 3)), 0.15) is None

@@ -24,7 +24,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from crazyflock.errors import UserError
-from crazyflock.poly import POLY4D_BYTES, PolyTrajectory, TrajectoryFileError
+from crazyflock.poly import POLY4D_BYTES, PolyTrajectory, TrajectoryFileError, path_fault
 from crazyflock.station.frames import FrameMap
 from crazyflock.station.leader import LeaderPath, TrajectoryLeader
 from crazyflock.station.mission import Choreo
@@ -646,20 +646,21 @@ def _yaw_problems(spec, t, yaw_rad, field, p, err) -> None:
 def _path_problems(spec, paths, t, field, p, err) -> None:
     """The first drone whose flown path (N, T, 3) leaves the arena or nears an obstacle."""
     lo, hi = np.array(spec.arena.min), np.array(spec.arena.max)
+    posts = [[*o.center, o.radius] for o in spec.obstacles]
+    keep = spec.safety.min_separation_m / 2
     for i in range(len(paths)):
-        out = np.flatnonzero(((paths[i] < lo) | (paths[i] > hi)).any(1))
-        if len(out):
-            q = paths[i, out[0]]
-            err(field, f"{p}: drones[{i}] leaves the arena at t = {t[out[0]]:.2f} s, at "
+        fault = path_fault(paths[i], lo, hi, posts, keep)
+        if fault is None:
+            continue
+        j = fault.sample
+        if fault.post is None:
+            q = paths[i, j]
+            err(field, f"{p}: drones[{i}] leaves the arena at t = {t[j]:.2f} s, at "
                 f"({q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f})")
-            return
-        for k, o in enumerate(spec.obstacles):
-            clear = np.linalg.norm(paths[i, :, :2] - np.array(o.center), axis=1) - o.radius
-            j = int(np.argmin(clear))
-            if clear[j] < spec.safety.min_separation_m / 2:
-                err(field, f"{p}: drones[{i}] passes {max(clear[j], 0.0):.2f} m from obstacles[{k}]'s "
-                    f"edge at t = {t[j]:.2f} s (keep {spec.safety.min_separation_m / 2:g} m clear)")
-                return
+        else:
+            err(field, f"{p}: drones[{i}] passes {max(fault.clear, 0.0):.2f} m from "
+                f"obstacles[{fault.post}]'s edge at t = {t[j]:.2f} s (keep {keep:g} m clear)")
+        return
 
 
 def _land_problems(spec, ch, tr, p: str, err) -> None:

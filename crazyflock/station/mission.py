@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from crazyflock.poly import path_fault
 from crazyflock.station.safety import DROP, ESTOP, INTERRUPT
 
 EXIT_OK, EXIT_SAFETY, EXIT_SETUP, EXIT_INTERRUPTED, EXIT_EMERGENCY = 0, 1, 3, 130, 4
@@ -72,14 +73,15 @@ def landing_path_problem(xy, path, arena_xy, posts, clearance) -> str | None:
     leaves the arena's x, y box or passes closer than `clearance` to an obstacle's edge."""
     if not np.isfinite(xy).all():
         return "cannot be checked (no position)"
-    q = np.asarray(xy, float) + path
+    box = (None, None) if arena_xy is None else (np.array(arena_xy[0]), np.array(arena_xy[1]))
+    fault = path_fault(np.asarray(xy, float) + path, *box, posts, clearance)
+    if fault is None:
+        return None
     at = f"from ({xy[0]:.2f}, {xy[1]:.2f})"
-    if arena_xy is not None and ((q < np.array(arena_xy[0])) | (q > np.array(arena_xy[1]))).any():
+    if fault.post is None:
         return f"{at} would leave the arena"
-    for cx, cy, r in posts:
-        if (np.hypot(q[:, 0] - cx, q[:, 1] - cy) - r < clearance).any():
-            return f"{at} would pass within {clearance:g} m of the obstacle at ({cx:g}, {cy:g})"
-    return None
+    cx, cy, _ = np.asarray(posts, float)[fault.post]
+    return f"{at} would pass within {clearance:g} m of the obstacle at ({cx:g}, {cy:g})"
 
 
 @dataclass(frozen=True)
