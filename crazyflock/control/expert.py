@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crazyflock.control import use_batch_kernel
 from crazyflock.errors import UserError
 from crazyflock.world.obstacles import beta_agents
 
@@ -119,10 +120,8 @@ def expert_action(p, v, p_r, v_r, obstacles, rc: float = 1.0, gains: ExpertGains
     backend: "numpy" (the reference), "numba" (the same law in a compiled kernel, batches
     `(B, N, 2)` only) or "auto" (numba for batches, numpy for a single swarm)."""
     p = np.asarray(p, dtype=np.float64)
-    if backend == "numba" or (backend == "auto" and p.ndim == 3):
+    if use_batch_kernel(backend, p):
         return _expert_action_numba(p, v, p_r, v_r, obstacles, rc, gains, umax)
-    if backend not in ("numpy", "auto"):
-        raise ValueError(f"backend: 'auto', 'numpy' or 'numba', not {backend!r}")
     v = np.asarray(v, dtype=np.float64)
     p_r = np.asarray(p_r, dtype=np.float64)[..., None, :]
     v_r = np.asarray(v_r, dtype=np.float64)[..., None, :]
@@ -148,17 +147,10 @@ def expert_action(p, v, p_r, v_r, obstacles, rc: float = 1.0, gains: ExpertGains
 
 
 def _expert_action_numba(p, v, p_r, v_r, obstacles, rc, gains, umax):
-    from crazyflock.world._kernels import kernel_array
     from crazyflock.control._kernels import expert_batch_kernel
+    from crazyflock.world._kernels import batch_arrays
 
-    if p.ndim != 3:
-        raise ValueError(f"backend 'numba' takes (B, N, 2) arrays, got shape {p.shape}")
-    B = p.shape[0]
-    p = kernel_array(p)
-    v = kernel_array(v, p.shape)
-    pr = kernel_array(p_r, (B, 2))
-    vr = kernel_array(v_r, (B, 2))
-    obs = kernel_array(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3))
+    p, v, pr, vr, obs = batch_arrays(p, v, p_r, v_r, obstacles)
     u = np.empty_like(p)
     expert_batch_kernel(p, v, pr, vr, obs, gains.ca, gains.cb, gains.cg, gains.c1, gains.c2,
                         float(rc), 1e300 if umax is None else float(umax), u)

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crazyflock.control import use_batch_kernel
 from crazyflock.world.obstacles import beta_agents
 
 
@@ -87,10 +88,8 @@ def saber_action(p, v, p_r, v_r, obstacles, rc: float = 1.0, params: SaberParams
     (numba for batches, numpy for a single swarm)."""
     s = params
     p = np.asarray(p, dtype=np.float64)
-    if backend == "numba" or (backend == "auto" and p.ndim == 3):
+    if use_batch_kernel(backend, p):
         return _saber_numba(p, v, p_r, v_r, obstacles, rc, params, umax)
-    if backend not in ("numpy", "auto"):
-        raise ValueError(f"backend: 'auto', 'numpy' or 'numba', not {backend!r}")
     v = np.asarray(v, dtype=np.float64)
     n = p.shape[-2]
     r_a = sigma_norm(np.array([rc]), s.eps)[()]
@@ -124,23 +123,16 @@ def saber_action(p, v, p_r, v_r, obstacles, rc: float = 1.0, params: SaberParams
 
 
 def _saber_numba(p, v, p_r, v_r, obstacles, rc, s, umax):
-    from crazyflock.world._kernels import kernel_array
     from crazyflock.control._kernels import saber_batch_kernel
+    from crazyflock.world._kernels import batch_arrays
 
-    if p.ndim != 3:
-        raise ValueError(f"backend 'numba' takes (B, N, 2) arrays, got shape {p.shape}")
-    B = p.shape[0]
     d_b_len = s.beta_ratio * s.d_ratio * rc
     sig = lambda x: (np.sqrt(1.0 + s.eps * x * x) - 1.0) / s.eps  # noqa: E731
     k = np.array([s.eps, rc, sig(rc), sig(s.d_ratio * rc), s.h_alpha, s.h_beta, s.a, s.b,
                   abs(s.a - s.b) / np.sqrt(4.0 * s.a * s.b), s.c1a, s.c2a, s.c1b, s.c2b, s.c1g,
                   s.c2g, sig(d_b_len), 1.2 * d_b_len, 1e300 if umax is None else umax],
                  dtype=np.float64)
-    p = kernel_array(p)
-    v = kernel_array(v, p.shape)
-    pr = kernel_array(p_r, (B, 2))
-    vr = kernel_array(v_r, (B, 2))
-    obs = kernel_array(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3))
+    p, v, pr, vr, obs = batch_arrays(p, v, p_r, v_r, obstacles)
     u = np.empty_like(p)
     saber_batch_kernel(p, v, pr, vr, obs, k, u)
     return u

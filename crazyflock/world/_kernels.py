@@ -17,6 +17,15 @@ def kernel_array(x, shape=None, dtype=np.float64) -> np.ndarray:
     return np.array(a, dtype=dtype, order="C")
 
 
+def batch_arrays(p, v, p_r, v_r, obstacles):
+    """A batch of swarms as the batch kernels take it: p, v `(B, N, 2)`, the leader's p_r, v_r
+    `(B, 2)` (v, p_r, v_r broadcast) and the obstacles `(K, 3)`, each a `kernel_array`."""
+    p = kernel_array(p)
+    B = p.shape[0]
+    return (p, kernel_array(v, p.shape), kernel_array(p_r, (B, 2)), kernel_array(v_r, (B, 2)),
+            kernel_array(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3)))
+
+
 @njit(fastmath=True, cache=True)
 def min_pair_distance_kernel(p, out):
     """out[b] <- smallest distance between two robots of swarm b; p `(B, N, 2)`."""
