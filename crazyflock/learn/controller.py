@@ -55,7 +55,7 @@ def ort_step(model, metadata: dict, name: str = "model", threads: int = 1) -> Or
 
     import onnx
 
-    from crazyflock.learn.export import _example_inputs, metadata_props
+    from crazyflock.learn.export import _example_inputs, metadata_props, ort_error
 
     cpu = copy.deepcopy(model).cpu().float().eval()
     step = cpu.drone_step(deploy=True).eval()
@@ -81,13 +81,7 @@ def ort_step(model, metadata: dict, name: str = "model", threads: int = 1) -> Or
                                   model=proto.SerializeToString())
     except (RuntimeError, ValueError, TypeError, UserError, onnx.checker.ValidationError) as exc:
         raise ValueError(f"ONNX export failed ({str(exc).strip().splitlines()[0][:200]})") from None
-    worst = 0.0
-    for i, (d, k) in enumerate(((7, 3), (1, 1), (20, 5))):
-        args = _example_inputs(step, d, k, seed=100 + i)
-        with torch.no_grad():
-            ref = [t.numpy() for t in step(*args)]
-        got = session.run(None, dict(zip(INPUTS, (a.numpy() for a in args))))
-        worst = max(worst, max(float(np.abs(r - g).max()) for r, g in zip(ref, got)))
+    worst = ort_error(step, session)
     if not worst <= ORT_TOLERANCE:
         raise ValueError(f"ONNX export differs from torch by {worst:.3g} (> {ORT_TOLERANCE:g})")
     return OrtStep(session)

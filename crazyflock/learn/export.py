@@ -42,6 +42,24 @@ def _example_inputs(step, d: int, k: int, seed: int = 0, dtype=None):
     return tuple(a.to(dtype) for a in (obs, memory, inbox, mask))
 
 
+CHECK_CASES = ((7, 3), (1, 1), (20, 5))    # (drones D, inbox slots K) of the random-input checks
+
+
+def ort_error(step, session, cases=CHECK_CASES, dtype=None) -> float:
+    """Max |ONNX Runtime - torch| of a DroneStep and its exported session over random inputs of
+    each (D, K) case (seeds 100, 101, ...): the export gate and the in-memory export's check."""
+    import torch
+
+    worst = 0.0
+    for i, (d, k) in enumerate(cases):
+        args = _example_inputs(step, d, k, seed=100 + i, dtype=dtype)
+        with torch.no_grad():
+            ref = [t.numpy() for t in step(*args)]
+        got = session.run(None, dict(zip(INPUTS, (a.numpy() for a in args))))
+        worst = max(worst, max(float(np.abs(r - g).max()) for r, g in zip(ref, got)))
+    return worst
+
+
 def metadata_props(model, meta: dict, folder, precision: str = "float32") -> dict[str, str]:
     """The key/value strings written into the ONNX file."""
     obs_spec = meta.get("observation_spec", OBS_SPEC)
@@ -126,19 +144,10 @@ def export_model(model, meta: dict, out, *, folder="model", opset: int = OPSET,
     return report
 
 
-def verify_export(step, path, meta, cases=((7, 3), (1, 1), (20, 5)), tolerance=1e-4,
-                  shown=None, dtype=None) -> dict:
+def verify_export(step, path, meta, cases=CHECK_CASES, tolerance=1e-4, shown=None, dtype=None) -> dict:
     """Max |ONNX - torch| over random inputs of several (D, K): the export gate."""
-    import torch
-
     session, _ = load_session(path, dt=meta.get("dt"), rc=meta.get("rc"))
-    worst = 0.0
-    for i, (d, k) in enumerate(cases):
-        args = _example_inputs(step, d, k, seed=100 + i, dtype=dtype)
-        with torch.no_grad():
-            ref = [t.numpy() for t in step(*args)]
-        got = session.run(None, dict(zip(INPUTS, (a.numpy() for a in args))))
-        worst = max(worst, max(float(np.abs(r - g).max()) for r, g in zip(ref, got)))
+    worst = ort_error(step, session, cases, dtype)
     if not worst <= tolerance:
         raise UserError(f"{shown or path}: exported graph differs from the torch model by {worst:.3g} "
                         f"(> --tolerance {tolerance:g}) on random inputs: not written")
