@@ -22,6 +22,8 @@ tick; `heard[..., i, j]` says i used a message from j this tick.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from crazyflock.errors import UserError
@@ -42,6 +44,9 @@ def fits_p2p(message_dim: int, dtype: str = "fp16", header_bytes: int = 1) -> bo
     return message_bytes(message_dim, dtype) + header_bytes <= P2P_PAYLOAD_BYTES
 
 
+_NO_ACT = np.ones((1, 1), np.bool_)    # in_range_kernel's `act` when every robot is active
+
+
 def in_range(p, rc: float, active=None, backend: str = "auto") -> np.ndarray:
     """`(..., N, N)` bool: j within rc of i (i != j), both active (observe.neighbours' rule).
     backend: "numpy" (the reference) or "numba"/"auto" (the same booleans, without the N x N
@@ -53,11 +58,10 @@ def in_range(p, rc: float, active=None, backend: str = "auto") -> np.ndarray:
         from crazyflock.world._kernels import kernel_array
 
         lead = p.shape[:-2]
-        b = int(np.prod(lead, dtype=np.int64))
+        b = math.prod(lead)
         pk = kernel_array(p.reshape(b, n, 2))
-        act = (kernel_array(np.broadcast_to(np.asarray(active, bool), lead + (n,)).reshape(b, n),
-                            dtype=np.bool_)
-               if active is not None else np.ones((1, 1), np.bool_))
+        act = (kernel_array(active, lead + (n,), np.bool_).reshape(b, n)
+               if active is not None else _NO_ACT)
         out = np.empty((b, n, n), np.bool_)
         in_range_kernel(pk, float(rc) * float(rc), act, active is not None, out)
         return out.reshape(lead + (n, n))
@@ -135,7 +139,7 @@ class Radio:
 
     @property
     def _b(self) -> int:
-        return int(np.prod(self.batch_shape, dtype=np.int64)) if self.batch_shape else 1
+        return math.prod(self.batch_shape)
 
     def reset(self, seed=None) -> None:
         """Forget everything: no message in flight, empty caches (nothing heard at tick 0)."""

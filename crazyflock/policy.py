@@ -321,13 +321,9 @@ class PolicyRunner:
             a = np.asarray(active, dtype=bool)
             if a.shape not in ((self.n,), batch_shape + (self.n,)):
                 raise ValueError(f"active: expected ({self.n},) bools, got shape {a.shape}")
-            act = np.broadcast_to(a, batch_shape + (self.n,))
-        bad = ~(np.isfinite(p).all(-1) & np.isfinite(v).all(-1))
-        if act is not None:
-            bad &= act
-        if bad.any():  # never turn a lost track into a NaN setpoint: the caller must deactivate
-            raise ValueError(f"non-finite position/velocity for active drone(s) "
-                             f"{sorted(set(np.argwhere(bad)[:, -1].tolist()))}: mark them inactive")
+            act = a if a.shape == batch_shape + (self.n,) else np.broadcast_to(a, batch_shape + (self.n,))
+        if not np.isfinite(p.sum() + v.sum()):   # one test for the usual all-finite tick
+            self._check_finite(p, v, act)
         if act is not None and act.all():
             act = None
         if act is not None:  # an inactive drone's state may be junk (NaN): keep it out of the sums
@@ -361,6 +357,16 @@ class PolicyRunner:
         self.last_heard = self.radio.heard
         self.t += 1
         return u
+
+    @staticmethod
+    def _check_finite(p, v, act) -> None:
+        """Never turn a lost track into a NaN setpoint: the caller must deactivate it."""
+        bad = ~(np.isfinite(p).all(-1) & np.isfinite(v).all(-1))
+        if act is not None:
+            bad &= act
+        if bad.any():
+            raise ValueError(f"non-finite position/velocity for active drone(s) "
+                             f"{sorted(set(np.argwhere(bad)[:, -1].tolist()))}: mark them inactive")
 
     def _compute(self, obs, inbox, mask, on):
         """(u, message, memory_out) of every row; with `on` (rows,) bools only those rows go

@@ -98,9 +98,10 @@ def test_operator_findings():
     assert f.action == sf.ESTOP and f.reason == "second SIGTERM"
 
 
-def test_pair_distances_once_for_safety_and_recorder(tmp_path):
-    """One N x N per tick: a drone without a position is inf away from everyone; safety's closest
-    pair and the recorder's dmin / collisions read the same matrix (hand-computed 3-4-5 cases)."""
+def test_closest_pair_for_safety_and_recorder(tmp_path):
+    """One closest-pair rule (safety.closest_pair) for safety's separation check and the
+    recorder's dmin: a drone without a position is inf away from everyone, a masked-out drone
+    does not count, a tie goes to the first pair in index order (hand-computed 3-4-5 cases)."""
     from crazyflock.station.clock import RealClock
     from crazyflock.station.recorder import Recorder
 
@@ -108,28 +109,34 @@ def test_pair_distances_once_for_safety_and_recorder(tmp_path):
     d = sf.pair_distances(p)
     assert np.isinf(np.diag(d)).all() and np.isinf(d[2]).all() and np.isinf(d[:, 2]).all()
     assert d[0, 1] == pytest.approx(0.05) and d[0, 3] == pytest.approx(0.5) and d[1, 3] == pytest.approx(0.45)
-    assert sf.closest_pair(d, np.array([True, True, True, True]))[:2] == (0, 1)
-    i, j, dm = sf.closest_pair(d, np.array([False, True, True, True]))     # drone 0 left the flight
+    assert sf.closest_pair(p, np.array([True, True, True, True]))[:2] == (0, 1)
+    i, j, dm = sf.closest_pair(p, np.array([False, True, True, True]))     # drone 0 left the flight
     assert (i, j) == (1, 3) and dm == pytest.approx(0.45)
-    assert sf.closest_pair(d, np.array([True, False, False, False]))[2] == np.inf
+    assert sf.closest_pair(p, np.array([True, False, False, False]))[2] == np.inf
+    assert sf.closest_pair(p, np.array([False, False, True, True]))[2] == np.inf   # no position: no pair
+    sq = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0], [1.0, 1.0, 1.0], [0.0, 1.0, 1.0]])   # four ties
+    assert sf.closest_pair(sq, np.ones(4, bool)) == (0, 1, 1.0)
+    assert sf.closest_pair(sq, np.array([False, True, True, True])) == (1, 2, 1.0)
     rec = Recorder(tmp_path, RealClock(), out=lambda s: None)
     obstacles = np.array([[0.3, 0.5, 0.2]])                                   # drone 3 is 0.1 m inside
-    rec.proximity(p, np.ones(4, bool), obstacles, 0.10, dist=d)
+    rec.proximity(p, np.ones(4, bool), obstacles, 0.10)
     assert rec.dmin == pytest.approx(0.05) and rec.collided_pairs == {(0, 1)}
     assert rec.obstacle_hits == {(3, 0)} and rec.min_clear == pytest.approx(-0.1)
-    rec2 = Recorder(tmp_path / "b", RealClock(), out=lambda s: None)        # without a shared matrix
+    rec2 = Recorder(tmp_path / "b", RealClock(), out=lambda s: None)
     rec2.proximity(p, np.array([False, True, True, True]), obstacles, 0.10)
     assert rec2.dmin == pytest.approx(0.45) and rec2.collided_pairs == set()
+    assert rec2.obstacle_hits == {(3, 0)} and rec2.min_clear == pytest.approx(-0.1)
+    rec2.proximity(p, np.array([False, True, True, False]), obstacles, 0.10)   # one drone: no pair
+    assert rec2.dmin == pytest.approx(0.45) and rec2.min_clear == pytest.approx(-0.1)
     rec.close()
     rec2.close()
-    # safety, given the same matrix, finds the same pair as without it (drone 2 is lost: dropped)
+    # safety finds the same pair (drone 2 is lost: dropped, not part of the pair test)
     s4 = Snapshot(pos=p, vel=np.zeros((4, 3)), age=np.full(4, 0.01), vbat=np.full(4, 4.0),
                   var=np.full(4, 1e-5), bs_active=np.full(4, 2), lq=np.full(4, 100.0), lost=np.zeros(4, bool))
-    args = (s4, np.ones(4, bool), ["a", "b", "c", "d"], LO, HI, Safety(min_separation_m=0.15),
-            np.full(4, np.inf), 0.0, True)
-    for found in (sf.check_tick(*args), sf.check_tick(*args, d)):
-        assert [(f.action, f.drones) for f in found] == [(sf.DROP, [2]), (sf.LAND_ALL, [0, 1])]
-        assert "a-b: separation 0.0500 m" in found[1].reason
+    found = sf.check_tick(s4, np.ones(4, bool), ["a", "b", "c", "d"], LO, HI, Safety(min_separation_m=0.15),
+                          np.full(4, np.inf), 0.0, True)
+    assert [(f.action, f.drones) for f in found] == [(sf.DROP, [2]), (sf.LAND_ALL, [0, 1])]
+    assert "a-b: separation 0.0500 m" in found[1].reason
 
 
 def test_ticks_csv_cells(tmp_path):

@@ -62,13 +62,15 @@ class Fleet:
 
     def velocity(self, idx, vel: np.ndarray) -> list[int]:
         """World-frame velocity setpoints, vel (N, 3), yaw rate 0."""
+        rows = np.asarray(vel, dtype=np.float64).tolist()     # Python floats for cflib, in one call
         return self._each("velocity setpoint", idx, lambda cf, i: cf.commander.send_velocity_world_setpoint(
-            float(vel[i, 0]), float(vel[i, 1]), float(vel[i, 2]), 0.0))
+            *rows[i], 0.0))
 
     def position(self, idx, pos: np.ndarray, yaw_deg: np.ndarray) -> list[int]:
         """World-frame position setpoints, pos (N, 3), yaw (N,) degrees."""
+        rows, yaw = np.asarray(pos, dtype=np.float64).tolist(), np.asarray(yaw_deg, dtype=np.float64).tolist()
         return self._each("position setpoint", idx, lambda cf, i: cf.commander.send_position_setpoint(
-            float(pos[i, 0]), float(pos[i, 1]), float(pos[i, 2]), float(yaw_deg[i])))
+            *rows[i], yaw[i]))
 
     def land(self, idx, z0: np.ndarray | None, duration_s: float) -> list[int]:
         """Stop the setpoint stream, then a high-level landing to each drone's start height."""

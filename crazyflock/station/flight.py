@@ -271,8 +271,11 @@ class FlightRunner:
         self.shaper = Shaper(self.n, f.dt, spec.control, s, f.frame, spec.arena.min, spec.arena.max,
                              spec.altitude_m)
         self._low_batt_since = np.full(self.n, np.inf)
+        self._arena_lo, self._arena_hi = (np.array(b, float) for b in (spec.arena.min, spec.arena.max))
         self._yaw = np.array([d.yaw_deg for d in spec.drones])
         self._viz_every = max(1, int(round(spec.control.rate_hz / spec.control.viz_hz)))
+        self._obst_for = self._obst_p = None          # _policy_obstacles' cache
+        self._nan3 = np.full((self.n, 3), np.nan)     # ticks.csv's cells of a setpoint not sent
         self.summary["took_off"] = True
         self._apply(m.start(clock.now()), None)
         self._phase_changed()
@@ -318,10 +321,9 @@ class FlightRunner:
         now = clock.now()
         snap = self.link.snapshot()
         airborne = m.airborne
-        dist = sf.pair_distances(snap.pos) if airborne else None   # one N x N for safety and recorder
         findings = (sf.operator_findings(self.operator.stop_requested, self.operator.emergency)
-                    + sf.check_tick(snap, m.watched, self.labels, self.spec.arena.min,
-                                    self.spec.arena.max, s, self._low_batt_since, now, airborne, dist))
+                    + sf.check_tick(snap, m.watched, self.labels, self._arena_lo, self._arena_hi, s,
+                                    self._low_batt_since, now, airborne))
         phase = m.phase
         c = m.step(snap, findings, now)
         u, sp, targets = np.zeros((self.n, 2)), None, m.active
@@ -336,9 +338,9 @@ class FlightRunner:
         if c.done:
             return
         if airborne:
-            self.rec.proximity(snap.pos, m.active, f.obstacles, s.collision_distance_m, dist)
+            self.rec.proximity(snap.pos, m.active, f.obstacles, s.collision_distance_m)
         heard = self.policy.last_heard.sum(1) if c.fly else np.zeros(self.n, dtype=int)
-        nan3 = np.full((self.n, 3), np.nan)
+        nan3 = self._nan3
         t = now - self.rec.t0
         self.rec.log.tick(t, k, m.phase, self.labels, f.uris, m.active, snap,
                           nan3 if sp is None else sp.pos, nan3 if sp is None else sp.vel, u, heard,
@@ -358,7 +360,7 @@ class FlightRunner:
         """One batched policy call and its setpoints; a non-finite output lands everyone. (The
         paper's metrics, MAE against the expert included, are computed after the flight from
         ticks.csv: `_paper_metrics`.)"""
-        f, m, fm = self.f, self.mission, self.f.frame
+        m, fm = self.mission, self.f.frame
         active = m.active
         if c.reset_policy:
             self.policy.reset()
@@ -367,16 +369,23 @@ class FlightRunner:
         p_w, v_w = self.shaper.predict(snap.pos, snap.vel, snap.age)     # control.predict_s
         pp = np.where(np.isfinite(p_w), fm.pos_to_policy(p_w), 0.0)
         vp = np.where(np.isfinite(v_w), fm.vec_to_policy(v_w), 0.0)
-        obst_w = np.vstack([f.obstacles, m.lost_obstacles]) if len(m.lost_obstacles) else f.obstacles
-        obst_p = fm.obstacles_to_policy(obst_w)
         prp, vrp = fm.pos_to_policy(p_r), fm.vec_to_policy(v_r)
-        u = self.policy.step(pp, vp, prp, vrp, obst_p, active=active)
+        u = self.policy.step(pp, vp, prp, vrp, self._policy_obstacles(), active=active)
         if not np.isfinite(u[active]).all():
             bad = [self.labels[i] for i in np.flatnonzero(active & ~np.isfinite(u).all(1))]
             m.land_all(f"non-finite policy output for {', '.join(bad)}", "error", now, EXIT_SAFETY, c)
             c.fly = False
             return np.zeros((self.n, 2)), None
         return u, self.shaper.step(u, snap.pos, snap.vel, active)
+
+    def _policy_obstacles(self) -> np.ndarray:
+        """The posts and the dropped drones' last positions in the policy frame, converted again
+        only when a drone was dropped (`Mission.lost_obstacles` is then a new array)."""
+        lost = self.mission.lost_obstacles
+        if self._obst_for is not lost:
+            obst_w = np.vstack([self.f.obstacles, lost]) if len(lost) else self.f.obstacles
+            self._obst_p, self._obst_for = self.f.frame.obstacles_to_policy(obst_w), lost
+        return self._obst_p
 
     def _apply(self, c, setpoints, targets=None) -> None:
         m = self.mission

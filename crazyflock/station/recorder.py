@@ -71,27 +71,28 @@ class Recorder:
 
     # ------------------------------------------------------------------ per tick
     def proximity(self, pos: np.ndarray, active: np.ndarray, obstacles: np.ndarray,
-                  collision_distance: float, dist: np.ndarray | None = None) -> None:
-        """dmin, pairs closer than the collision distance, obstacle entries (airborne ticks).
-        `dist`: this tick's `safety.pair_distances(pos)` when the caller already has it."""
+                  collision_distance: float) -> None:
+        """dmin, pairs closer than the collision distance, obstacle entries (airborne ticks). The
+        minima are kernel calls (`safety.closest_pair`); which pairs or drones are too close is
+        worked out only on a tick that has one."""
+        from crazyflock.station._kernels import min_clearance_kernel
+        from crazyflock.world._kernels import kernel_array
+
         pok = np.isfinite(pos).all(1) & active
-        if pok.sum() >= 2:
-            d = np.where(pok[:, None] & pok[None, :], sf.pair_distances(pos) if dist is None else dist,
-                         np.inf)
-            dmin = float(d.min())
-            self.dmin = min(self.dmin, dmin)
-            if dmin < collision_distance:
-                for a, b in zip(*np.nonzero(np.triu(d < collision_distance, 1))):
-                    self.collided_pairs.add((int(a), int(b)))
+        dmin = sf.closest_pair(pos, pok)[2]
+        self.dmin = min(self.dmin, dmin)
+        if dmin < collision_distance:
+            d = np.where(pok[:, None] & pok[None, :], sf.pair_distances(pos), np.inf)
+            for a, b in zip(*np.nonzero(np.triu(d < collision_distance, 1))):
+                self.collided_pairs.add((int(a), int(b)))
         if len(obstacles):
-            dx = pos[:, None, 0] - obstacles[None, :, 0]
-            dy = pos[:, None, 1] - obstacles[None, :, 1]
-            do = np.sqrt(dx * dx + dy * dy) - obstacles[None, :, 2]
-            do = np.where(pok[:, None], do, np.inf)
-            clear = float(do.min())
+            clear = min_clearance_kernel(kernel_array(pos), pok, kernel_array(obstacles))
             self.min_clear = min(self.min_clear, clear)
             if clear < 0:
-                for a, o in zip(*np.nonzero(do < 0)):
+                dx = pos[:, None, 0] - obstacles[None, :, 0]
+                dy = pos[:, None, 1] - obstacles[None, :, 1]
+                inside = pok[:, None] & (np.sqrt(dx * dx + dy * dy) - obstacles[None, :, 2] < 0)
+                for a, o in zip(*np.nonzero(inside)):
                     self.obstacle_hits.add((int(a), int(o)))
 
     def timing(self, cost_ms: float, missed: int, cpu_ms: float = math.nan) -> None:

@@ -1,6 +1,7 @@
 """Safety, every tick: what is wrong with the swarm right now, and what to do about it.
 
-`check_tick` is pure numpy (testable without radios). It returns findings; the flight loop acts:
+`check_tick` is pure (no radio, no clock: tested on hand-made snapshots). It returns findings; the
+flight loop acts:
 
 | finding                         | action                                                          |
 | ------------------------------- | --------------------------------------------------------------- |
@@ -51,8 +52,8 @@ def operator_findings(stop_requested: str | None, emergency: bool) -> list[Findi
 
 
 def pair_distances(p: np.ndarray) -> np.ndarray:
-    """(N, N) distances, inf on the diagonal and for drones whose position is not finite. One
-    tick computes it once (`FlightRunner`) for safety and the recorder's bookkeeping."""
+    """(N, N) distances, inf on the diagonal and for drones whose position is not finite (the
+    preflight's check, the recorder's list of colliding pairs)."""
     diff = p[:, None, :] - p[None, :, :]
     d = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
     d[np.isnan(d)] = np.inf
@@ -60,25 +61,34 @@ def pair_distances(p: np.ndarray) -> np.ndarray:
     return d
 
 
-def closest_pair(dist: np.ndarray, mask: np.ndarray) -> tuple[int, int, float]:
-    """(i, j, distance) of the closest pair of drones both in `mask` (distance inf if none)."""
-    d = np.where(mask[:, None] & mask[None, :], dist, np.inf)
-    k = int(np.argmin(d))
-    i, j = divmod(k, len(mask))
-    return i, j, float(d.flat[k])
+def closest_pair(pos: np.ndarray, mask: np.ndarray) -> tuple[int, int, float]:
+    """(i, j, distance) of the closest pair of drones both in `mask` (i < j; distance inf if
+    none): safety's separation check and the recorder's dmin. One kernel call, no N x N matrix."""
+    from crazyflock.station._kernels import closest_pair_kernel
+    from crazyflock.world._kernels import kernel_array
+
+    i, j, d = closest_pair_kernel(kernel_array(pos), kernel_array(mask, dtype=np.bool_))
+    return int(i), int(j), float(d)
 
 
 def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max, safety,
-               low_batt_since: np.ndarray, now: float, airborne: bool,
-               dist: np.ndarray | None = None) -> list[Finding]:
-    """Findings for one tick. `active`: drones still part of the flight (not dropped); `dist`:
-    this tick's `pair_distances(snap.pos)` when the caller already has it.
+               low_batt_since: np.ndarray, now: float, airborne: bool) -> list[Finding]:
+    """Findings for one tick. `active`: drones still part of the flight (not dropped). The
+    per-drone tests are one kernel call (station/_kernels.py); only a finding costs Python.
 
     low_batt_since (N,) is updated in place (time the battery first read below the limit).
     """
+    from crazyflock.station._kernels import safety_kernel
+    from crazyflock.world._kernels import kernel_array as arr
+
+    n = len(active)
+    lost, var_bad, outside, low = (np.empty(n, np.bool_) for _ in range(4))
+    ci, cj, dmin = safety_kernel(arr(snap.pos), arr(snap.age), arr(snap.lost, dtype=np.bool_),
+                                 arr(snap.var), arr(snap.vbat), arr(active, dtype=np.bool_), airborne,
+                                 float(safety.link_timeout_s), float(safety.max_position_variance),
+                                 arr(arena_min), arr(arena_max), float(safety.min_battery_v), float(now),
+                                 low_batt_since, lost, var_bad, outside, low)
     out: list[Finding] = []
-    lost = active & (snap.lost | (snap.age > safety.link_timeout_s) | ~np.isfinite(snap.pos).all(1))
-    var_bad = active & ~lost & np.isfinite(snap.var) & (snap.var > safety.max_position_variance)
     for i in np.flatnonzero(lost):
         why = ("link lost" if snap.lost[i] else
                f"no state for {snap.age[i] * 1000:.0f} ms (link_timeout_s {safety.link_timeout_s:g})")
@@ -87,26 +97,16 @@ def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max
         out.append(Finding(DROP, f"{labels[i]}: position variance {snap.var[i]:.3g} m^2 above "
                            f"{safety.max_position_variance:g} (Lighthouse lost?)", [int(i)],
                            position_lost=True))
-    ok = active & ~lost & ~var_bad
     if not airborne:
         return out
-    lo, hi = arena_min, arena_max
     p = snap.pos
-    outside = ok & ((p[:, 0] < lo[0]) | (p[:, 0] > hi[0]) | (p[:, 1] < lo[1]) | (p[:, 1] > hi[1])
-                    | (p[:, 2] > hi[2]))
     for i in np.flatnonzero(outside):
         out.append(Finding(LAND_ALL, f"{labels[i]}: geofence breach at "
                            f"({p[i, 0]:.2f}, {p[i, 1]:.2f}, {p[i, 2]:.2f})", [int(i)]))
-    if ok.sum() >= 2:
-        i, j, dmin = closest_pair(pair_distances(p) if dist is None else dist, ok)
-        if dmin < safety.min_separation_m:
-            out.append(Finding(LAND_ALL, f"{labels[i]}-{labels[j]}: separation {dmin:.4f} m below "
-                               f"{safety.min_separation_m:g}", [i, j]))
-    low = ok & np.isfinite(snap.vbat) & (snap.vbat < safety.min_battery_v)
-    if low.any() or np.isfinite(low_batt_since).any():
-        low_batt_since[~low] = np.inf
-        low_batt_since[low] = np.minimum(low_batt_since[low], now)
-        for i in np.flatnonzero(low & (now - low_batt_since >= 1.0)):
-            out.append(Finding(LAND_ALL, f"{labels[i]}: battery {snap.vbat[i]:.2f} V below "
-                               f"{safety.min_battery_v:g} V", [int(i)]))
+    if dmin < safety.min_separation_m:
+        out.append(Finding(LAND_ALL, f"{labels[ci]}-{labels[cj]}: separation {dmin:.4f} m below "
+                           f"{safety.min_separation_m:g}", [int(ci), int(cj)]))
+    for i in np.flatnonzero(low):
+        out.append(Finding(LAND_ALL, f"{labels[i]}: battery {snap.vbat[i]:.2f} V below "
+                           f"{safety.min_battery_v:g} V", [int(i)]))
     return out

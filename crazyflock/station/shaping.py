@@ -8,7 +8,8 @@ by at most MAX_VEL_LEAD (anti-windup: a drone that cannot follow does not accumu
 command) -> clamped to safety.max_speed_mps. Velocity mode sends v + velocity_lead_s * a (the
 acceleration fed forward through the on-board velocity loop's lag) and vz = k (z* - z); position
 mode integrates once more, keeps the position command within max_position_lead_m of the
-measurement and inside the arena. Pure numpy: no I/O, no clock.
+measurement and inside the arena. No I/O, no clock; `Shaper.step` is one numba kernel per tick
+(station/_kernels.py: for a few drones the two dozen numpy calls it replaced cost ~0.1 ms).
 """
 
 from __future__ import annotations
@@ -64,6 +65,17 @@ class Shaper:
         self.alt = float(altitude)
         self.v_cmd = np.zeros((n, 2))
         self.p_cmd = np.zeros((n, 2))
+        from crazyflock.station._kernels import shape_kernel
+        from crazyflock.world._kernels import kernel_array
+
+        self._kernel, self._array = shape_kernel, kernel_array
+        # the kernel's scalars, and the box position commands stay in (ARENA_MARGIN inside)
+        self._scale, self._lead_s = float(frame.scale), float(control.velocity_lead_s)
+        self._gain, self._max_pos_lead = float(control.altitude_gain), float(control.max_position_lead_m)
+        self._max_accel, self._max_speed = float(safety.max_accel_mps2), float(safety.max_speed_mps)
+        self._p_lo, self._p_hi = self.lo[:2] + ARENA_MARGIN, self.hi[:2] - ARENA_MARGIN
+        self.step(np.zeros((n, 2)), np.zeros((n, 3)), np.zeros((n, 3)), np.ones(n, bool))  # compile /
+        self.v_cmd[:] = self.p_cmd[:] = 0.0     # load the kernel now, not in the first flocking tick
 
     def reset(self, pos: np.ndarray) -> None:
         self.v_cmd[:] = 0.0
@@ -84,27 +96,13 @@ class Shaper:
         return p + h[:, None] * _finite_or(v, 0.0), v
 
     def step(self, u: np.ndarray, pos: np.ndarray, vel: np.ndarray, active: np.ndarray) -> Setpoints:
-        """u (N, 2) policy frame; pos, vel (N, 3) measured world states (nan: unknown)."""
-        s, ctl, dt = self.s, self.ctl, self.dt
-        a_w = clamp_norm(self.frame.vec_to_world(u), s.max_accel_mps2)
-        vmeas = _finite_or(vel[:, :2], 0.0)
-        v_cmd = self.v_cmd + a_w * dt
-        v_cmd = vmeas + clamp_norm(v_cmd - vmeas, MAX_VEL_LEAD)
-        keep = active[:, None]                       # inactive drones: zero commands
-        v_cmd = np.where(keep, clamp_norm(v_cmd, s.max_speed_mps), 0.0)
-        self.v_cmd = v_cmd
-        sp_vel = np.full((self.n, 3), np.nan)
-        sp_pos = np.full((self.n, 3), np.nan)
-        if ctl.setpoint == "velocity":
-            v_send = np.where(keep, clamp_norm(v_cmd + ctl.velocity_lead_s * a_w, s.max_speed_mps), 0.0)
-            vz = _finite_or(np.clip(ctl.altitude_gain * (self.alt - pos[:, 2]), -MAX_VZ, MAX_VZ), 0.0)
-            sp_vel[:, :2], sp_vel[:, 2] = v_send, vz
-            return Setpoints("velocity", sp_vel, sp_pos)
-        p_cmd = self.p_cmd + v_cmd * dt
-        lead = p_cmd - _finite_or(pos[:, :2], p_cmd)
-        p_cmd = p_cmd - lead + clamp_norm(lead, ctl.max_position_lead_m)
-        p_cmd = np.clip(p_cmd, self.lo[:2] + ARENA_MARGIN, self.hi[:2] - ARENA_MARGIN)
-        self.p_cmd = p_cmd
-        sp_pos[:, :2], sp_pos[:, 2] = p_cmd, self.alt
-        sp_vel[:, :2] = v_cmd
-        return Setpoints("position", sp_vel, sp_pos)
+        """u (N, 2) policy frame; pos, vel (N, 3) measured world states (nan: unknown). One kernel
+        call (station/_kernels.py) does the steps of the module docstring for every drone."""
+        arr = self._array
+        sp_vel, sp_pos = np.empty((self.n, 3)), np.empty((self.n, 3))
+        velocity = self.ctl.setpoint == "velocity"
+        self._kernel(arr(u), arr(pos), arr(vel), arr(active, dtype=np.bool_), self.v_cmd, self.p_cmd,
+                     self._scale, self.dt, self._max_accel, MAX_VEL_LEAD, self._max_speed, velocity,
+                     self._lead_s, self._gain, self.alt, MAX_VZ, self._max_pos_lead, self._p_lo,
+                     self._p_hi, sp_vel, sp_pos)
+        return Setpoints("velocity" if velocity else "position", sp_vel, sp_pos)

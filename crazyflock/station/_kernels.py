@@ -1,0 +1,142 @@
+"""numba kernels of the station's per-tick arithmetic (compiled on first use, cached on disk).
+
+For a few drones a numpy call costs more than the work it does (the tick is made of dozens of
+them), so each kernel does one unit's whole per-tick loop over the drones in one call. No
+fastmath: every operation rounds as the numpy formula it replaced (same order, no fused
+multiply-add), so flights are bit-identical. NaN passes through the clamps as through numpy's
+minimum / maximum / clip.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _clamp2(x, y, limit):
+    """(x, y) scaled down to norm <= limit (shaping.clamp_norm for one row)."""
+    r = math.sqrt(x * x + y * y)
+    if r < 1e-12:
+        r = 1e-12
+    k = limit / r
+    if k > 1.0:
+        k = 1.0
+    return x * k, y * k
+
+
+@njit(cache=True)
+def _finite_or(x, fallback):
+    return x if math.isfinite(x) else fallback
+
+
+@njit(cache=True)
+def _clip(x, lo, hi):
+    """np.clip: min(max(x, lo), hi)."""
+    y = lo if x < lo else x
+    return hi if y > hi else y
+
+
+@njit(cache=True)
+def shape_kernel(u, pos, vel, active, v_cmd, p_cmd, scale, dt, max_accel, max_lead, max_speed,
+                 velocity_mode, lead_s, altitude_gain, alt, max_vz, max_pos_lead, lo, hi,
+                 sp_vel, sp_pos):
+    """One tick of `shaping.Shaper.step` for every drone: v_cmd, p_cmd (N, 2) updated in place,
+    sp_vel, sp_pos (N, 3) written (nan where the mode sends nothing)."""
+    nan = math.nan
+    for i in range(u.shape[0]):
+        ax, ay = _clamp2(scale * u[i, 0], scale * u[i, 1], max_accel)
+        mx, my = _finite_or(vel[i, 0], 0.0), _finite_or(vel[i, 1], 0.0)
+        cx, cy = v_cmd[i, 0] + ax * dt, v_cmd[i, 1] + ay * dt
+        dx, dy = _clamp2(cx - mx, cy - my, max_lead)
+        cx, cy = _clamp2(mx + dx, my + dy, max_speed)
+        on = active[i]
+        if not on:
+            cx, cy = 0.0, 0.0
+        v_cmd[i, 0], v_cmd[i, 1] = cx, cy
+        if velocity_mode:
+            sx, sy = _clamp2(cx + lead_s * ax, cy + lead_s * ay, max_speed)
+            if not on:
+                sx, sy = 0.0, 0.0
+            sp_vel[i, 0], sp_vel[i, 1] = sx, sy
+            sp_vel[i, 2] = _finite_or(_clip(altitude_gain * (alt - pos[i, 2]), -max_vz, max_vz), 0.0)
+            sp_pos[i, 0] = sp_pos[i, 1] = sp_pos[i, 2] = nan
+        else:
+            px, py = p_cmd[i, 0] + cx * dt, p_cmd[i, 1] + cy * dt
+            lx, ly = px - _finite_or(pos[i, 0], px), py - _finite_or(pos[i, 1], py)
+            kx, ky = _clamp2(lx, ly, max_pos_lead)
+            px, py = _clip(px - lx + kx, lo[0], hi[0]), _clip(py - ly + ky, lo[1], hi[1])
+            p_cmd[i, 0], p_cmd[i, 1] = px, py
+            sp_pos[i, 0], sp_pos[i, 1], sp_pos[i, 2] = px, py, alt
+            sp_vel[i, 0], sp_vel[i, 1], sp_vel[i, 2] = cx, cy, nan
+
+
+@njit(cache=True)
+def closest_pair_kernel(pos, mask):
+    """(i, j, distance) of the closest pair i < j both in `mask`, the first in index order on a
+    tie; (0, 0, inf) when there is none. pos (N, 3); a non-finite distance never counts. The
+    squares are summed x + z, then + y: the order numpy's einsum takes in `safety.pair_distances`
+    (measured on numpy 2.4), so dmin is bit-identical to the N x N code this replaced."""
+    best, bi, bj = math.inf, 0, 0
+    n = pos.shape[0]
+    for i in range(n):
+        if not mask[i]:
+            continue
+        for j in range(i + 1, n):
+            if not mask[j]:
+                continue
+            dx, dy, dz = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2]
+            d = math.sqrt((dx * dx + dz * dz) + dy * dy)
+            if d < best:
+                best, bi, bj = d, i, j
+    return bi, bj, best
+
+
+@njit(cache=True)
+def safety_kernel(pos, age, lost_link, var, vbat, active, airborne, link_timeout, max_var, lo, hi,
+                  min_batt, now, low_since, lost, var_bad, outside, low_long):
+    """`safety.check_tick`'s per-drone tests into the bool arrays lost, var_bad, outside and
+    low_long (a battery low for 1 s; low_since (N,) updated in place); when airborne, the closest
+    pair of the drones still trusted, as closest_pair_kernel ((0, 0, inf) otherwise)."""
+    n = pos.shape[0]
+    ok = np.empty(n, np.bool_)
+    n_ok = 0
+    for i in range(n):
+        finite = math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1]) and math.isfinite(pos[i, 2])
+        lost[i] = active[i] and (lost_link[i] or age[i] > link_timeout or not finite)
+        var_bad[i] = active[i] and not lost[i] and math.isfinite(var[i]) and var[i] > max_var
+        ok[i] = active[i] and not lost[i] and not var_bad[i]
+        n_ok += ok[i]
+        outside[i] = low_long[i] = False
+    if not airborne:
+        return 0, 0, math.inf
+    for i in range(n):
+        x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
+        outside[i] = ok[i] and (x < lo[0] or x > hi[0] or y < lo[1] or y > hi[1] or z > hi[2])
+        if ok[i] and math.isfinite(vbat[i]) and vbat[i] < min_batt:
+            if now < low_since[i]:
+                low_since[i] = now
+            low_long[i] = now - low_since[i] >= 1.0
+        else:
+            low_since[i] = math.inf
+    if n_ok < 2:
+        return 0, 0, math.inf
+    return closest_pair_kernel(pos, ok)
+
+
+@njit(cache=True)
+def min_clearance_kernel(pos, mask, obstacles):
+    """Smallest distance from a drone in `mask` to an obstacle's edge (x, y; obstacles (K, 3)
+    [x, y, r]); inf when none."""
+    best = math.inf
+    for i in range(pos.shape[0]):
+        if not mask[i]:
+            continue
+        for k in range(obstacles.shape[0]):
+            dx, dy = pos[i, 0] - obstacles[k, 0], pos[i, 1] - obstacles[k, 1]
+            c = math.sqrt(dx * dx + dy * dy) - obstacles[k, 2]
+            if c < best:
+                best = c
+    return best
