@@ -165,6 +165,18 @@ def test_ort_and_torch_backends_agree(folder):
     assert TorchController(folder, precision="float64").backend_name == "torch"
 
 
+def test_the_fused_expert_leaves_torch_single_threaded():
+    """numba's prange kernel (evaluate's ExpertController cells) must not change torch's thread
+    count for the tests that run after it: with numba's OpenMP layer it became 2, and every later
+    torch test ran 10-60x slower on the loaded 2-core machine (tests/conftest.py)."""
+    from crazyflock.control.expert import expert_rollout
+
+    threads = torch.get_num_threads()
+    s = training_scenario(6, steps=20)
+    expert_rollout(s, World(s, 2, 0).p, np.zeros((2, 6, 2)))
+    assert torch.get_num_threads() == threads == 1
+
+
 def _load_tool(name):
     import importlib.util
     from pathlib import Path
