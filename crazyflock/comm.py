@@ -26,7 +26,11 @@ import math
 
 import numpy as np
 
+from crazyflock._lazy import Lazy
 from crazyflock.errors import UserError
+
+_C = Lazy("crazyflock._comm_kernels")    # numba: imported on first use
+_W = Lazy("crazyflock.world._kernels")
 
 P2P_PAYLOAD_BYTES = 60  # Crazyflie P2P radio packet payload (firmware P2P_MAX_DATA_SIZE)
 
@@ -54,16 +58,14 @@ def in_range(p, rc: float, active=None, backend: str = "auto") -> np.ndarray:
     p = np.asarray(p, dtype=np.float64)
     n = p.shape[-2]
     if _use_numba(backend):
-        from crazyflock._comm_kernels import in_range_kernel
-        from crazyflock.world._kernels import kernel_array
-
+        kernel_array = _W.kernel_array
         lead = p.shape[:-2]
         b = math.prod(lead)
         pk = kernel_array(p.reshape(b, n, 2))
         act = (kernel_array(active, lead + (n,), np.bool_).reshape(b, n)
                if active is not None else _NO_ACT)
         out = np.empty((b, n, n), np.bool_)
-        in_range_kernel(pk, float(rc) * float(rc), act, active is not None, out)
+        _C.in_range_kernel(pk, float(rc) * float(rc), act, active is not None, out)
         return out.reshape(lead + (n, n))
     d2 = ((p[..., :, None, :] - p[..., None, :, :]) ** 2).sum(-1)
     adj = (d2 <= rc * rc) & ~np.eye(n, dtype=bool)
@@ -90,17 +92,15 @@ def pad_inbox(heard: np.ndarray, values: np.ndarray, dtype=np.float32, backend: 
     """
     b, n = heard.shape[0], heard.shape[1]
     if _use_numba(backend):
-        from crazyflock._comm_kernels import max_degree_kernel, pad_inbox_kernel
-        from crazyflock.world._kernels import kernel_array
-
+        kernel_array = _W.kernel_array
         h = kernel_array(heard, dtype=np.bool_)
-        k = max(int(max_degree_kernel(h)), 1)
+        k = max(int(_C.max_degree_kernel(h)), 1)
         per_receiver = values.ndim == 4
         vals = kernel_array(values if per_receiver else values[:, None], dtype=dtype)
         inbox = np.empty((b, n, k, vals.shape[-1]), dtype)
         mask = np.empty((b, n, k), dtype)
         src = np.empty((b, n, k), np.int64)
-        pad_inbox_kernel(h, vals, per_receiver, inbox, mask, src)
+        _C.pad_inbox_kernel(h, vals, per_receiver, inbox, mask, src)
         return inbox, mask, src
     k = max(int(heard.sum(-1).max(initial=0)), 1)
     order = np.argsort(~heard, axis=-1, kind="stable")[..., :k]            # heard j first

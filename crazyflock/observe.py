@@ -12,7 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from crazyflock._lazy import Lazy
 from crazyflock.world.obstacles import beta_agents
+
+_W = Lazy("crazyflock.world._kernels")    # numba: imported on first use
 
 OBS_DIM = 18
 # Version tag of this observation, recorded in model folders and ONNX files and checked at load:
@@ -73,9 +76,7 @@ def observe(p, v, p_r, v_r, obstacles, rc: float = 1.0, adj=None, backend: str =
 
 
 def _observe_numba(p, v, p_r, v_r, obstacles, rc, adj):
-    from crazyflock.world._kernels import kernel_array
-    from crazyflock.world._kernels import observe_kernel
-
+    kernel_array = _W.kernel_array
     if p.ndim != 3:
         raise ValueError(f"backend 'numba' takes (N, 2) or (B, N, 2) arrays, got shape {p.shape}")
     B, N, _ = p.shape
@@ -88,5 +89,5 @@ def _observe_numba(p, v, p_r, v_r, obstacles, rc, adj):
     a = (kernel_array(adj, (B, N, N), np.bool_)
          if use_adj else np.zeros((0, 0, 0), dtype=np.bool_))
     out = np.empty((B, N, OBS_DIM))
-    observe_kernel(p, v, pr, vr, obs, float(rc), a, use_adj, out)
+    _W.observe_kernel(p, v, pr, vr, obs, float(rc), a, use_adj, out)
     return out

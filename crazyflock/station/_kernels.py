@@ -14,6 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
+from crazyflock.world._kernels import kernel_array  # noqa: F401 -- the callers' argument check
+
 
 @njit(cache=True)
 def _clamp2(x, y, limit):
@@ -98,8 +100,9 @@ def closest_pair_kernel(pos, mask):
 def safety_kernel(pos, age, lost_link, var, vbat, active, airborne, link_timeout, max_var, lo, hi,
                   min_batt, now, low_since, lost, var_bad, outside, low_long):
     """`safety.check_tick`'s per-drone tests into the bool arrays lost, var_bad, outside and
-    low_long (a battery low for 1 s; low_since (N,) updated in place); when airborne, the closest
-    pair of the drones still trusted, as closest_pair_kernel ((0, 0, inf) otherwise)."""
+    low_long (a battery low for 1 s; low_since (N,) updated in place). Returns how many of those
+    flags are set and, when airborne, the closest pair of the drones still trusted (i, j, d) as
+    closest_pair_kernel ((0, 0, inf) otherwise)."""
     n = pos.shape[0]
     ok = np.empty(n, np.bool_)
     n_ok = 0
@@ -110,8 +113,9 @@ def safety_kernel(pos, age, lost_link, var, vbat, active, airborne, link_timeout
         ok[i] = active[i] and not lost[i] and not var_bad[i]
         n_ok += ok[i]
         outside[i] = low_long[i] = False
+    flags = int(lost.sum() + var_bad.sum())
     if not airborne:
-        return 0, 0, math.inf
+        return flags, 0, 0, math.inf
     for i in range(n):
         x, y, z = pos[i, 0], pos[i, 1], pos[i, 2]
         outside[i] = ok[i] and (x < lo[0] or x > hi[0] or y < lo[1] or y > hi[1] or z > hi[2])
@@ -121,18 +125,21 @@ def safety_kernel(pos, age, lost_link, var, vbat, active, airborne, link_timeout
             low_long[i] = now - low_since[i] >= 1.0
         else:
             low_since[i] = math.inf
+        flags += outside[i] + low_long[i]
     if n_ok < 2:
-        return 0, 0, math.inf
-    return closest_pair_kernel(pos, ok)
+        return flags, 0, 0, math.inf
+    i, j, d = closest_pair_kernel(pos, ok)
+    return flags, i, j, d
 
 
 @njit(cache=True)
 def min_clearance_kernel(pos, mask, obstacles):
-    """Smallest distance from a drone in `mask` to an obstacle's edge (x, y; obstacles (K, 3)
-    [x, y, r]); inf when none."""
+    """Smallest distance from a drone in `mask` with a finite position (x, y, z) to an obstacle's
+    edge (in x, y; obstacles (K, 3) [x, y, r]); inf when none."""
     best = math.inf
     for i in range(pos.shape[0]):
-        if not mask[i]:
+        if not (mask[i] and math.isfinite(pos[i, 0]) and math.isfinite(pos[i, 1])
+                and math.isfinite(pos[i, 2])):
             continue
         for k in range(obstacles.shape[0]):
             dx, dy = pos[i, 0] - obstacles[k, 0], pos[i, 1] - obstacles[k, 1]

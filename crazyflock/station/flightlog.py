@@ -48,9 +48,11 @@ class FlightLog:
         lead = ",,," if leader is None else ",".join(_cells([float(x) for x in (*leader[0], *leader[1])]))
         # the numeric cells of all N rows in one %-format call (per-cell formatting in Python
         # cost ~0.4 ms a tick at N = 20); nan / inf cells print empty, as _cells writes them
-        num = np.column_stack([active, snap.pos, snap.vel, snap.age * 1000.0, sp_pos, sp_vel, u, heard,
-                               snap.lq, snap.vbat, snap.var, link.packets_sent, link.packets_received,
-                               link.state_missed]).astype(np.float64)
+        col = _column
+        num = np.concatenate([col(active), snap.pos, snap.vel, col(snap.age * 1000.0), sp_pos, sp_vel, u,
+                              col(heard), col(snap.lq), col(snap.vbat), col(snap.var),
+                              col(link.packets_sent), col(link.packets_received), col(link.state_missed)],
+                             axis=1, dtype=np.float64)
         num[~np.isfinite(num)] = np.nan
         body = (self._rows_fmt % tuple(num.ravel().tolist())).replace("nan", "")
         head = f"{t:.3f},{k},{phase},"
@@ -96,6 +98,11 @@ class FlightLog:
                 f.close()
             except ValueError:
                 pass
+
+
+def _column(x) -> np.ndarray:
+    """(N,) -> (N, 1), a view (np.column_stack's conversion costs several us a tick)."""
+    return np.asarray(x).reshape(-1, 1)
 
 
 def _cells(xs: list[float]) -> list[str]:

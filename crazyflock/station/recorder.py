@@ -17,9 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from crazyflock._lazy import Lazy
 from crazyflock.station import safety as sf
 from crazyflock.station.flightlog import FlightLog
 
+_K = Lazy("crazyflock.station._kernels")
 VIZ_BACKLOG = 8          # frames queued for the rerun worker before new ones are dropped
 
 
@@ -75,20 +77,19 @@ class Recorder:
         """dmin, pairs closer than the collision distance, obstacle entries (airborne ticks). The
         minima are kernel calls (`safety.closest_pair`); which pairs or drones are too close is
         worked out only on a tick that has one."""
-        from crazyflock.station._kernels import min_clearance_kernel
-        from crazyflock.world._kernels import kernel_array
-
-        pok = np.isfinite(pos).all(1) & active
-        dmin = sf.closest_pair(pos, pok)[2]
+        dmin = sf.closest_pair(pos, active)[2]      # a drone without a position is never closest
         self.dmin = min(self.dmin, dmin)
         if dmin < collision_distance:
+            pok = np.isfinite(pos).all(1) & active
             d = np.where(pok[:, None] & pok[None, :], sf.pair_distances(pos), np.inf)
             for a, b in zip(*np.nonzero(np.triu(d < collision_distance, 1))):
                 self.collided_pairs.add((int(a), int(b)))
         if len(obstacles):
-            clear = min_clearance_kernel(kernel_array(pos), pok, kernel_array(obstacles))
+            clear = _K.min_clearance_kernel(_K.kernel_array(pos), _K.kernel_array(active, dtype=np.bool_),
+                                            _K.kernel_array(obstacles))
             self.min_clear = min(self.min_clear, clear)
             if clear < 0:
+                pok = np.isfinite(pos).all(1) & active
                 dx = pos[:, None, 0] - obstacles[None, :, 0]
                 dy = pos[:, None, 1] - obstacles[None, :, 1]
                 inside = pok[:, None] & (np.sqrt(dx * dx + dy * dy) - obstacles[None, :, 2] < 0)

@@ -26,7 +26,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from crazyflock._lazy import Lazy
 from crazyflock.station.shaping import clamp_norm  # noqa: F401 -- its home is shaping
+
+_K = Lazy("crazyflock.station._kernels")
 
 LAND_ALL = "land"          # land every drone now
 DROP = "drop"              # drone i is lost/untrusted: obstacle for the others, then land all
@@ -64,10 +67,7 @@ def pair_distances(p: np.ndarray) -> np.ndarray:
 def closest_pair(pos: np.ndarray, mask: np.ndarray) -> tuple[int, int, float]:
     """(i, j, distance) of the closest pair of drones both in `mask` (i < j; distance inf if
     none): safety's separation check and the recorder's dmin. One kernel call, no N x N matrix."""
-    from crazyflock.station._kernels import closest_pair_kernel
-    from crazyflock.world._kernels import kernel_array
-
-    i, j, d = closest_pair_kernel(kernel_array(pos), kernel_array(mask, dtype=np.bool_))
+    i, j, d = _K.closest_pair_kernel(_K.kernel_array(pos), _K.kernel_array(mask, dtype=np.bool_))
     return int(i), int(j), float(d)
 
 
@@ -78,16 +78,21 @@ def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max
 
     low_batt_since (N,) is updated in place (time the battery first read below the limit).
     """
-    from crazyflock.station._kernels import safety_kernel
-    from crazyflock.world._kernels import kernel_array as arr
-
+    arr = _K.kernel_array
     n = len(active)
-    lost, var_bad, outside, low = (np.empty(n, np.bool_) for _ in range(4))
-    ci, cj, dmin = safety_kernel(arr(snap.pos), arr(snap.age), arr(snap.lost, dtype=np.bool_),
-                                 arr(snap.var), arr(snap.vbat), arr(active, dtype=np.bool_), airborne,
-                                 float(safety.link_timeout_s), float(safety.max_position_variance),
-                                 arr(arena_min), arr(arena_max), float(safety.min_battery_v), float(now),
-                                 low_batt_since, lost, var_bad, outside, low)
+    lost, var_bad, outside, low = np.empty((4, n), np.bool_)
+    flagged, ci, cj, dmin = _K.safety_kernel(
+        arr(snap.pos), arr(snap.age), arr(snap.lost, dtype=np.bool_), arr(snap.var), arr(snap.vbat),
+        arr(active, dtype=np.bool_), airborne, float(safety.link_timeout_s),
+        float(safety.max_position_variance), arr(arena_min), arr(arena_max), float(safety.min_battery_v),
+        float(now), low_batt_since, lost, var_bad, outside, low)
+    if not flagged and not (airborne and dmin < safety.min_separation_m):
+        return []
+    return _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, (ci, cj, dmin))
+
+
+def _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, pair) -> list[Finding]:
+    """The findings of what check_tick's kernel flagged, in the table's order."""
     out: list[Finding] = []
     for i in np.flatnonzero(lost):
         why = ("link lost" if snap.lost[i] else
@@ -103,9 +108,10 @@ def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max
     for i in np.flatnonzero(outside):
         out.append(Finding(LAND_ALL, f"{labels[i]}: geofence breach at "
                            f"({p[i, 0]:.2f}, {p[i, 1]:.2f}, {p[i, 2]:.2f})", [int(i)]))
+    i, j, dmin = pair
     if dmin < safety.min_separation_m:
-        out.append(Finding(LAND_ALL, f"{labels[ci]}-{labels[cj]}: separation {dmin:.4f} m below "
-                           f"{safety.min_separation_m:g}", [int(ci), int(cj)]))
+        out.append(Finding(LAND_ALL, f"{labels[i]}-{labels[j]}: separation {dmin:.4f} m below "
+                           f"{safety.min_separation_m:g}", [int(i), int(j)]))
     for i in np.flatnonzero(low):
         out.append(Finding(LAND_ALL, f"{labels[i]}: battery {snap.vbat[i]:.2f} V below "
                            f"{safety.min_battery_v:g} V", [int(i)]))

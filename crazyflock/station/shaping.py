@@ -18,6 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crazyflock._lazy import Lazy
+
+_K = Lazy("crazyflock.station._kernels")
 MAX_VEL_LEAD = 0.5      # m/s: the velocity command's largest lead over the measured velocity
 MAX_VZ = 0.3            # m/s: altitude hold speed limit
 ARENA_MARGIN = 0.05     # m: position commands stay this far inside the geofence
@@ -65,10 +68,7 @@ class Shaper:
         self.alt = float(altitude)
         self.v_cmd = np.zeros((n, 2))
         self.p_cmd = np.zeros((n, 2))
-        from crazyflock.station._kernels import shape_kernel
-        from crazyflock.world._kernels import kernel_array
-
-        self._kernel, self._array = shape_kernel, kernel_array
+        self._kernel, self._array = _K.shape_kernel, _K.kernel_array     # numba, imported now
         # the kernel's scalars, and the box position commands stay in (ARENA_MARGIN inside)
         self._scale, self._lead_s = float(frame.scale), float(control.velocity_lead_s)
         self._gain, self._max_pos_lead = float(control.altitude_gain), float(control.max_position_lead_m)

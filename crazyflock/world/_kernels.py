@@ -12,8 +12,8 @@ def kernel_array(x, shape=None, dtype=np.float64) -> np.ndarray:
     a = np.asarray(x, dtype=dtype)
     if shape is not None and a.shape != tuple(shape):
         a = np.broadcast_to(a, shape)
-    if a.flags.c_contiguous and a.flags.writeable and a.flags.aligned:
-        return a                                   # the common case, without np.require's cost
+    if a.flags.carray:                             # C-contiguous, aligned, writeable: the common
+        return a                                   # case, without np.require's cost
     return np.array(a, dtype=dtype, order="C")
 
 
