@@ -221,10 +221,11 @@ class OrtStep:
 
     def __init__(self, session):
         self.session = session
+        self._outputs = list(OUTPUTS)     # by name: the unpacking order, whatever the graph's
 
     def __call__(self, obs, memory, inbox, inbox_mask):
-        return self.session.run(None, {"obs": obs, "memory": memory, "inbox": inbox,
-                                       "inbox_mask": inbox_mask})
+        return self.session.run(self._outputs, {"obs": obs, "memory": memory, "inbox": inbox,
+                                                "inbox_mask": inbox_mask})
 
 
 class PerDrone:

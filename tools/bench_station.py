@@ -1,6 +1,6 @@
 """The ground station's own cost per tick (no mock radio), and the mock radio's CPU per drone.
 
-    .venv/bin/python tools/bench_station.py [--n 6 20 50] [--flock-s 4] [--mock-n 6 20]
+    .venv/bin/python tools/bench_station.py [--n 6 20 50] [--flock-s 4] [--repeat 1] [--mock-n 6 20]
                                             [--mock-seconds 5] [--model models/stgnn_l3.onnx]
 
 1. Station: for each N, a generated flight (N drones on a 0.6 m grid behind a leader, two posts,
@@ -14,6 +14,9 @@
    p50 / p99 (thread time: what other processes' load does not inflate), the mean split into
    policy (`PolicyRunner.step`), fleet (setpoints) and ticks.csv row, and the target p99
    (2 / 4 / 8 ms at N = 6 / 20 / 50; the 10 ms period less what cflib and the radio need).
+   --repeat K flies each N K times, the N interleaved (6, 20, 50, 6, 20, 50, ...: a load that
+   comes and goes hits every N alike), one row per flight, then the median of the K rows' CPU
+   p50 / p99 per N.
 2. Mock: for each N in --mock-n, a `MockRadio` with N drones connected through the station's
    `SwarmLink` (cflib, state block at 100 Hz + status at 10 Hz) while the main thread streams
    velocity setpoints to all at 100 Hz through cflib; over --mock-seconds: the simulation thread's
@@ -342,17 +345,21 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, nargs="+", default=[6, 20, 50])
     ap.add_argument("--flock-s", type=float, default=4.0, help="leader path length at 1 m/s")
+    ap.add_argument("--repeat", type=int, default=1, help="flights per N, interleaved")
     ap.add_argument("--mock-n", type=int, nargs="*", default=[6, 20])
     ap.add_argument("--mock-seconds", type=float, default=5.0)
     ap.add_argument("--model", type=Path, default=ROOT / "models" / "stgnn_l3.onnx")
     a = ap.parse_args(argv)
     if any(n < 1 or n > 64 for n in a.n + a.mock_n):
         ap.error("--n / --mock-n: expected 1..64 drones")
+    if a.repeat < 1:
+        ap.error(f"--repeat: expected >= 1 flights per N, got {a.repeat}")
     if not a.model.is_file():
         ap.error(f"--model: {a.model}: no such file")
     print(f"load average: {', '.join(f'{x:.2f}' for x in os.getloadavg())} ({os.cpu_count()} CPUs)")
     with tempfile.TemporaryDirectory() as tmp:
-        rows = [bench_station(n, a.model.resolve(), a.flock_s, Path(tmp)) for n in a.n]
+        rows = [bench_station(n, a.model.resolve(), a.flock_s, Path(tmp))
+                for _ in range(a.repeat) for n in a.n]
         print("\n1. station per tick, stub link (no mock), FlightRunner tick loop; ms")
         print(f"{'N':>3} {'ticks':>6} {'policy':>6} {'p50':>6} {'p99':>6} {'max':>6} {'target':>7} "
               f"{'cpu p50':>8} {'cpu p99':>8} {'all p99':>8} | cpu/tick: "
@@ -366,6 +373,12 @@ def main(argv=None) -> int:
                   f"{r['cpu'][1]:8.2f} {r['wall_all'][1]:8.2f} |           "
                   + " ".join(f"{r['stages'][k]:6.2f}" for k in (*STAGES, "rest"))
                   + f"  {r['code']} ({r['reason']})")
+        if a.repeat > 1:
+            for n in a.n:
+                cpu = np.array([r["cpu"][:2] for r in rows if r["n"] == n])
+                print(f"N = {n}: median of {a.repeat} flights: cpu p50 {np.median(cpu[:, 0]):.2f}, "
+                      f"cpu p99 {np.median(cpu[:, 1]):.2f} (p99 range {cpu[:, 1].min():.2f}-"
+                      f"{cpu[:, 1].max():.2f})")
         print("(p50/p99/max: wall time of the ticks in the policy phases, target: for p99; cpu: their "
               "thread time; all: p99 of every tick of the flight; cpu/tick: mean thread time per "
               "policy-phase tick of PolicyRunner.step, the expert + FlockMetrics for the flight's MAE, "

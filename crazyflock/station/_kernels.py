@@ -147,3 +147,20 @@ def min_clearance_kernel(pos, mask, obstacles):
             if c < best:
                 best = c
     return best
+
+
+def warm_up() -> None:
+    """Run every kernel once on a tiny case with the argument types of a flight tick: compiles
+    (or loads from numba's on-disk cache, ~10 ms each) now, before takeoff, not in the first
+    tick with the drones on their way up."""
+    n = 2
+    pos, f1, b1 = np.zeros((n, 3)), np.zeros(n), np.ones(n, np.bool_)
+    flags = np.zeros((4, n), np.bool_)
+    safety_kernel(pos, f1, b1, f1, f1, b1, True, 0.5, 1.0, np.zeros(3), np.ones(3), 3.0, 0.0,
+                  np.full(n, np.inf), *flags)
+    closest_pair_kernel(pos, b1)
+    min_clearance_kernel(pos, b1, np.zeros((1, 3)))
+    v2 = np.zeros((n, 2))
+    for velocity in (True, False):
+        shape_kernel(v2, pos, pos, b1, v2.copy(), v2.copy(), 1.0, 0.01, 1.0, 0.5, 1.0, velocity, 0.1,
+                     1.0, 1.0, 0.3, 0.3, np.zeros(2), np.ones(2), np.empty((n, 3)), np.empty((n, 3)))

@@ -72,6 +72,9 @@ class FlightRunner:
         self.fleet: Fleet | None = None
         self.mission = Mission(self.n, self.labels, Plan.from_flight(flight))
         self.armed = False
+        from crazyflock.station._kernels import warm_up    # numba: imported with a flight only
+
+        warm_up()                # the tick's kernels compiled / loaded before anything connects
 
     # ------------------------------------------------------------------ operator, events
     def request_stop(self, reason: str) -> None:
@@ -117,11 +120,7 @@ class FlightRunner:
                     self.summary["packets_sent"] = int(self.link.packets_sent.sum())
                     self.summary["packets_lost"] = int(self.link.state_missed.sum())
                 self.link.close()
-            if self.fleet is not None:
-                self.summary["command_errors"] = self.fleet.error_list()
-            self.summary["exit_code"] = code
-            self.rec.write_summary()
-            self.rec.close()
+            self._close_log(code)
         return code
 
     def fly_connected(self, link, fleet) -> int:
@@ -135,10 +134,17 @@ class FlightRunner:
         try:
             code = self._fly()
         finally:
-            self.summary["exit_code"] = code
-            self.rec.write_summary()
-            self.rec.close()
+            self._close_log(code)
         return code
+
+    def _close_log(self, code: int) -> None:
+        """The end of every flight, `run()` and `fly_connected()`: the fleet's command errors and
+        the exit code into summary.json, written a last time, and the log closed."""
+        if self.fleet is not None:
+            self.summary["command_errors"] = self.fleet.error_list()
+        self.summary["exit_code"] = code
+        self.rec.write_summary()
+        self.rec.close()
 
     def _start_summary(self) -> None:
         self.rec.summary.update({

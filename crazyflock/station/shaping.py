@@ -68,14 +68,12 @@ class Shaper:
         self.alt = float(altitude)
         self.v_cmd = np.zeros((n, 2))
         self.p_cmd = np.zeros((n, 2))
-        self._kernel, self._array = _K.shape_kernel, _K.kernel_array     # numba, imported now
+        self._kernel, self._array = _K.shape_kernel, _K.kernel_array   # (_kernels.warm_up: compiled)
         # the kernel's scalars, and the box position commands stay in (ARENA_MARGIN inside)
         self._scale, self._lead_s = float(frame.scale), float(control.velocity_lead_s)
         self._gain, self._max_pos_lead = float(control.altitude_gain), float(control.max_position_lead_m)
         self._max_accel, self._max_speed = float(safety.max_accel_mps2), float(safety.max_speed_mps)
         self._p_lo, self._p_hi = self.lo[:2] + ARENA_MARGIN, self.hi[:2] - ARENA_MARGIN
-        self.step(np.zeros((n, 2)), np.zeros((n, 3)), np.zeros((n, 3)), np.ones(n, bool))  # compile /
-        self.v_cmd[:] = self.p_cmd[:] = 0.0     # load the kernel now, not in the first flocking tick
 
     def reset(self, pos: np.ndarray) -> None:
         self.v_cmd[:] = 0.0
