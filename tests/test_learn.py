@@ -120,13 +120,30 @@ def _cli(*args):
                           text=True, timeout=300)
 
 
-def test_cli_train_writes_a_model_folder(tmp_path):
+def _train_here(capsys, *args):
+    """`crazyflock train ARGS` in this process (no interpreter start, no second torch and numba
+    load); returns its exit code. Puts back what train sets process-wide for its own
+    determinism (torch's threads and deterministic-algorithms mode)."""
+    from crazyflock.cli import main
+
+    threads = torch.get_num_threads()
+    mode = (torch.are_deterministic_algorithms_enabled(),
+            torch.is_deterministic_algorithms_warn_only_enabled())
+    try:
+        return main(["train", *args])
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(mode[0], warn_only=mode[1])
+        capsys.readouterr()
+
+
+def test_cli_train_writes_a_model_folder(tmp_path, capsys):
+    """In this process; test_cli_train_is_reproducible runs the same command in a real one."""
     out = tmp_path / "tgnn_l2"
-    r = _cli("train", "--model", "tgnn", "--L", "2", "--n", "4", "--steps", "30",
-             "--expert-episodes", "6", "--iterations", "1", "--episodes-per-iter", "6",
-             "--epochs", "2", "--dagger-epochs", "1", "--out", str(out), "--quiet",
-             "--threads", "1", "--hidden", "32")
-    assert r.returncode == 0, r.stderr
+    assert _train_here(capsys, "--model", "tgnn", "--L", "2", "--n", "4", "--steps", "30",
+                       "--expert-episodes", "6", "--iterations", "1", "--episodes-per-iter", "6",
+                       "--epochs", "2", "--dagger-epochs", "1", "--out", str(out), "--quiet",
+                       "--threads", "1", "--hidden", "32") == 0
     meta = json.loads((out / "metadata.json").read_text())
     for key in ("architecture", "kind", "L", "dt", "rc", "observation_spec", "training_scenario",
                 "dataset", "epochs", "validation_loss", "git_commit", "message_dim",
@@ -147,13 +164,16 @@ def _weights(folder):
     return torch.load(folder / "weights.pt", weights_only=True)
 
 
-def test_cli_train_is_reproducible(tmp_path):
+def test_cli_train_is_reproducible(tmp_path, capsys):
     """Same arguments and seed: bit-identical weights; another seed: other weights. The recipe,
-    the device and the code's commit are recorded."""
-    runs = {}
-    for name, seed in (("a", "0"), ("b", "0"), ("c", "1")):
-        r = _cli("train", *TINY_TRAIN, "--seed", seed, "--out", str(tmp_path / name))
-        assert r.returncode == 0, r.stderr
+    the device and the code's commit are recorded. Run a is a real process, b and c run in this
+    one (after other tests' torch work): a == b also shows that nothing left in a process, nor
+    its hash seed, changes the weights."""
+    r = _cli("train", *TINY_TRAIN, "--seed", "0", "--out", str(tmp_path / "a"))
+    assert r.returncode == 0, r.stderr
+    runs = {"a": _weights(tmp_path / "a")}
+    for name, seed in (("b", "0"), ("c", "1")):
+        assert _train_here(capsys, *TINY_TRAIN, "--seed", seed, "--out", str(tmp_path / name)) == 0
         runs[name] = _weights(tmp_path / name)
     assert runs["a"].keys() == runs["b"].keys()
     assert all(torch.equal(runs["a"][k], runs["b"][k]) for k in runs["a"])
