@@ -6,14 +6,33 @@ training goes). Needs the `train` extra (torch).
 Reproducible: budgets are epochs, every draw comes from --seed, torch runs --threads threads, so
 the same arguments give bit-identical weights on CPU. metadata.json records the recipe (every
 argument) and the code's git commit and dirty flag. --max-minutes is only a safety cap.
+
+`--n 20 50 100` trains on several swarm sizes (crazyflock.learn.dagger: the expert and DAgger
+episodes shared over the sizes, batches of one size each); `--init FOLDER` starts from a
+trained model's weights and normalization (fine-tuning, e.g. an N = 20 model on larger swarms).
 """
 
 from __future__ import annotations
 
+import argparse
+import hashlib
 import json
 from pathlib import Path
 
 KINDS = ("stgnn", "dgnn", "tgnn")
+
+
+class _Sizes(argparse.Action):
+    """--n N [N ...]: one size is stored as an int (a one-size recipe reads as it always did),
+    several as an ascending list."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values[0] if len(values) == 1 else sorted(values))
+
+
+def sizes(args) -> list[int]:
+    """The training swarm sizes of parsed arguments, ascending."""
+    return [args.n] if isinstance(args.n, int) else list(args.n)
 
 
 def add_arguments(parser):
@@ -25,7 +44,15 @@ def add_arguments(parser):
     parser.add_argument("--hidden", type=int, default=128,
                         help="hidden width (default 128, the paper's; a multiple of the "
                              "attention heads, crazyflock.learn.models.HEADS)")
-    parser.add_argument("--n", type=int, default=20, help="robots in the training scenario")
+    parser.add_argument("--n", type=int, nargs="+", default=20, action=_Sizes, metavar="N",
+                        help="robots in the training scenario (default 20); several sizes "
+                             "(--n 20 50 100) train one model on all of them: the expert "
+                             "episodes are split evenly over the sizes (at least 6 each: every "
+                             "6th of each size is held out), each DAgger iteration's episodes "
+                             "too, the remainder rotating over the iterations (so every refit "
+                             "sees the learner's own states at each size, or the sizes take "
+                             "turns when there are fewer episodes than sizes); every batch "
+                             "holds one size, all sizes are drawn each epoch")
     parser.add_argument("--steps", type=int, default=None,
                         help="episode length in ticks (default: the scenario's, 1200 at N=20)")
     parser.add_argument("--seed", type=int, default=0)
@@ -36,7 +63,13 @@ def add_arguments(parser):
     parser.add_argument("--episodes-per-iter", type=int, default=6)
     parser.add_argument("--epochs", type=int, default=30,
                         help="epoch budget of the first fit (default 30; early stopping may end "
-                             "it sooner)")
+                             "it sooner); 0 with --init skips it (DAgger refits only)")
+    parser.add_argument("--init", default=None, metavar="FOLDER",
+                        help="warm start from this model folder's weights (same --model, --L, "
+                             "--hidden, --aggr) and keep its normalization (obs_mean, obs_std, "
+                             "u_scale); the expert fit then continues from them, or is skipped "
+                             "with --epochs 0. Recorded in metadata.json (init: folder, "
+                             "weights_sha256)")
     parser.add_argument("--dagger-epochs", type=int, default=10,
                         help="epoch budget of each DAgger refit (default 10)")
     parser.add_argument("--max-minutes", type=float, default=None,
@@ -73,10 +106,11 @@ def run(args) -> int:
     from crazyflock.learn.dagger import expert_dataset, train_policy
 
     device = _checked(args)
+    init = _init_weights(args)
     out = Path(args.out)
     recipe = {k: v for k, v in sorted(vars(args).items()) if not k.startswith("_")}
     _deterministic(torch, args.threads, args.seed, device)
-    scenario = training_scenario(args.n, args.steps)
+    scenarios = [training_scenario(n, args.steps) for n in sizes(args)]
     cfg = _dagger_config(args)
     out.mkdir(parents=True, exist_ok=True)
     with open(out / "train.log", "w") as logf:   # one log per training run, written as it goes
@@ -87,13 +121,18 @@ def run(args) -> int:
                 print(msg, flush=True)
 
         log(f"crazyflock train, device {device.type}, recipe {json.dumps(recipe)}")
-        data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed,
+        if init is not None:
+            log(f"warm start from {init[1]['folder']} (weights sha256 {init[1]['weights_sha256']})")
+        data = expert_dataset(scenarios, cfg.expert_episodes, cfg.seed,
                               cache=Path(args.data) if args.data else None, log=log, kick=cfg.kick,
                               gains=gain_set(args.expert_gains))
-        model, meta = train_policy(args.model, args.L, scenario, cfg, data=data, log=log,
+        model, meta = train_policy(args.model, args.L, scenarios, cfg, data=data, log=log,
                                    progress=None if not args.quiet else False, aggr=args.aggr,
-                                   hidden=args.hidden, device=device.type)
+                                   hidden=args.hidden, device=device.type,
+                                   init=None if init is None else init[0])
         meta["recipe"] = recipe
+        if init is not None:
+            meta["init"] = init[1]
         checkpoint.save(out, model, meta)
         log(f"wrote {out}: validation loss {meta['validation_loss']:.5f}, "
             f"{meta['epochs']} epochs, {meta['train_seconds']:.0f}s")
@@ -109,16 +148,24 @@ def _checked(args):
 
     if args.L < 1:
         raise UserError(f"--L: expected >= 1, got {args.L}")
-    for flag in ("expert_episodes", "episodes_per_iter", "epochs", "dagger_epochs", "threads"):
+    for flag in ("expert_episodes", "episodes_per_iter", "dagger_epochs", "threads"):
         if getattr(args, flag) < 1:
             raise UserError(f"--{flag.replace('_', '-')}: expected >= 1, got {getattr(args, flag)}")
+    if args.epochs < (0 if args.init else 1):
+        raise UserError(f"--epochs: expected >= 1 (0 only with --init), got {args.epochs}")
+    n = sizes(args)
+    if len(set(n)) != len(n) or min(n) < 2:
+        raise UserError(f"--n: each size once, at least 2 robots, got {' '.join(map(str, n))}")
     if args.hidden < 8 or args.hidden % HEADS:   # FlockNet checks it too; here before any data
         raise UserError(f"--hidden: expected a multiple of {HEADS} (attention heads), >= 8, "
                         f"got {args.hidden}")
     if args.iterations < 0:
         raise UserError(f"--iterations: expected >= 0, got {args.iterations}")
-    if args.expert_episodes < 6:
-        raise UserError("--expert-episodes: need at least 6 (every 6th episode is held out)")
+    if args.expert_episodes < 6 * len(n):
+        raise UserError(f"--expert-episodes: need at least 6 per size (every 6th episode of each "
+                        f"size is held out): {6 * len(n)} for --n {' '.join(map(str, n))}, got "
+                        f"{args.expert_episodes}" if len(n) > 1 else
+                        "--expert-episodes: need at least 6 (every 6th episode is held out)")
     for flag in ("max_minutes", "dagger_max_minutes"):
         if getattr(args, flag) is not None and getattr(args, flag) <= 0:
             raise UserError(f"--{flag.replace('_', '-')}: expected > 0, got {getattr(args, flag)}")
@@ -129,6 +176,35 @@ def _checked(args):
         return resolve_device(args.device)
     except ValueError as exc:
         raise UserError(f"--device: {str(exc).removeprefix('device: ')}") from None
+
+
+def _init_weights(args):
+    """--init: (state_dict, record for metadata.json) after checking the folder's architecture
+    is the one these arguments build (one UserError line naming the field), or None."""
+    if args.init is None:
+        return None
+    from crazyflock.errors import UserError
+    from crazyflock.learn import checkpoint
+    from crazyflock.learn.models import build
+
+    folder = Path(args.init)
+    try:
+        model, meta = checkpoint.load(folder)      # weights_only=True, matched to its metadata
+    except UserError as exc:
+        raise UserError(f"--init: {exc}") from None
+    have = dict(meta["architecture"], aggr=meta["architecture"].get("aggr", "mean"))
+    want = build(args.model, args.L, aggr=args.aggr, hidden=args.hidden).config
+    flags = dict(kind="--model", L="--L", hidden="--hidden", aggr="--aggr")
+    for key in sorted(set(have) | set(want)):
+        if have.get(key) != want.get(key):
+            asked = f"{flags[key]} asks {want.get(key)!r}" if key in flags else \
+                f"this version builds {want.get(key)!r}"
+            raise UserError(f"--init {folder}: architecture {key} is {have.get(key)!r} there, "
+                            f"{asked}")
+    state = model.state_dict()
+    digest = hashlib.sha256((folder / checkpoint.WEIGHTS).read_bytes()).hexdigest()
+    return state, dict(folder=str(folder), weights_sha256=digest,
+                       git_commit=meta.get("git_commit"), expert_gains=meta.get("expert_gains"))
 
 
 def _dagger_config(args):

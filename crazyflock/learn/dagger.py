@@ -7,6 +7,13 @@
    emulated radio), label every visited state with the expert, aggregate, refit (warm start).
 Closed-loop success needs step 2: the learner visits states the expert never does.
 
+Several swarm sizes (one training scenario per N): the expert episodes are split evenly over
+the sizes (the remainder to the smallest), and each DAgger iteration's episodes too, the
+remainder rotating with the iteration, so every refit sees fresh on-policy states of every size
+(with fewer episodes per iteration than sizes, the sizes take turns). Part i of the sizes
+(ascending N) draws from seed + 1_000_000 i: one size draws exactly as a one-size training.
+A warm start (`init`: a state_dict) replaces the fresh weights and keeps their normalization.
+
 Reproducible: every random draw (initial swarms, kicks, model init, epoch order) comes from
 `DaggerConfig.seed`, and budgets are epochs, so the same config gives the same weights.
 """
@@ -20,9 +27,11 @@ from pathlib import Path
 
 import torch
 
+import numpy as np
+
 from crazyflock.control.expert import DEFAULT_GAIN_SET, ExpertGains, gain_set
 from crazyflock.learn.controller import TorchController
-from crazyflock.learn.data import Dataset, collect, expert_record, scenario_record
+from crazyflock.learn.data import Dataset, Mix, collect, expert_record, scenario_record
 from crazyflock.learn.models import build
 from crazyflock.learn.train import FitConfig, fit, resolve_device, set_normalization
 
@@ -45,24 +54,59 @@ class DaggerConfig:
         return self.beta0 * self.beta_decay ** (k - 1)
 
 
+PART_SEED = 1_000_000     # seed offset of the i-th swarm size (ascending N)
+
+
+def share(total: int, parts: int, first: int = 0) -> list[int]:
+    """`total` split over `parts` as evenly as can be, the remainder one each to the parts
+    from index `first` on (cyclically)."""
+    base, extra = divmod(int(total), int(parts))
+    return [base + int((i - first) % parts < extra) for i in range(parts)]
+
+
 def expert_dataset(scenario, episodes: int, seed: int, cache: Path | None = None,
-                   log=print, kick: float = 0.0, gains: ExpertGains = ExpertGains()) -> Dataset:
-    """Expert rollouts (cached as npz when `cache` is given and matches)."""
+                   log=print, kick: float = 0.0, gains: ExpertGains = ExpertGains()):
+    """Expert rollouts of one scenario (a Dataset), or of a list of scenarios, one per swarm
+    size in ascending N (a Mix; `episodes` split over them by `share`). Cached as npz when
+    `cache` is given; a cache is used only if its sizes, episodes, scenarios and expert all
+    match, else rebuilt."""
+    scenarios = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
+    counts = share(episodes, len(scenarios))
     want = dict(expert_record(gains), kick=float(kick))
     if cache is not None and Path(cache).is_file():
-        data = Dataset.load(cache)
-        if (data.episodes == episodes and data.scenario == scenario_record(scenario)
-                and data.expert == want):
-            log(f"expert data: {cache} ({data.episodes} episodes, {data.states} states)")
-            return data
-    t0 = time.perf_counter()
-    data = collect(scenario, episodes, seed=10_000 + seed, kick=kick, gains=gains)
-    data.expert = want
-    log(f"expert data: {episodes} episodes, {data.states} states, "
-        f"{time.perf_counter() - t0:.1f}s")
+        data = Mix.load(cache)
+        if ([(p.episodes, p.scenario, p.expert) for p in data.parts]
+                == [(k, scenario_record(s), want) for k, s in zip(counts, scenarios)]):
+            log(f"expert data: {cache} ({data.episodes} episodes, {data.states} states, "
+                f"N = {data.sizes})")
+            return data if isinstance(scenario, (list, tuple)) else data.parts[0]
+    parts = []
+    for i, (s, k) in enumerate(zip(scenarios, counts)):
+        t0 = time.perf_counter()
+        part = collect(s, k, seed=10_000 + seed + PART_SEED * i, kick=kick, gains=gains)
+        part.expert = want
+        parts.append(part)
+        log(f"expert data: {k} episodes, {part.states} states, "
+            + (f"N = {s.n}, " if len(scenarios) > 1 else "") + f"{time.perf_counter() - t0:.1f}s")
+    data = Mix(parts)
     if cache is not None:
         data.save(cache)
-    return data
+    return data if isinstance(scenario, (list, tuple)) else parts[0]
+
+
+def dagger_episodes(cfg: "DaggerConfig", scenarios, ctrl, k: int, beta: float,
+                    gains: ExpertGains) -> Mix:
+    """Iteration k's mixture episodes, `cfg.episodes_per_iter` shared over the sizes (the
+    remainder rotating with k), labelled by the expert, tagged source k."""
+    parts = []
+    for i, (s, count) in enumerate(zip(scenarios, share(cfg.episodes_per_iter, len(scenarios),
+                                                        first=k - 1))):
+        if count:
+            part = collect(s, count, seed=20_000 + 100 * cfg.seed + k + PART_SEED * i,
+                           policy=ctrl, beta=beta, gains=gains)
+            part.source[:] = k
+            parts.append(part)
+    return Mix(parts)
 
 
 def git_state(folder: Path | None = None) -> dict:
@@ -90,24 +134,36 @@ def git_commit(folder: Path | None = None) -> str | None:
 
 
 def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig(),
-                 data: Dataset | None = None, log=print, progress: bool | None = None,
-                 aggr: str = "mean", hidden: int = 128, device: str = "cpu"):
+                 data: Dataset | Mix | None = None, log=print, progress: bool | None = None,
+                 aggr: str = "mean", hidden: int = 128, device: str = "cpu",
+                 init: dict | None = None):
     """Train one model end to end on `device` ("cpu" | "cuda" | "auto"; DAgger's rollouts run
-    the model through ONNX Runtime on CPU, through torch on cuda).
+    the model through ONNX Runtime on CPU, through torch on cuda). `scenario`: one training
+    scenario, or a list of them (one per swarm size, ascending N; `data` a Mix of the same
+    sizes). `init`: a state_dict of this architecture to start from (its normalization kept;
+    cfg.fit0.epochs = 0 then skips the expert fit).
     Returns (model on CPU, metadata dict for checkpoint.save)."""
     t0 = time.perf_counter()
     dev = resolve_device(device)
     torch.manual_seed(cfg.seed)
     gains = gain_set(cfg.expert_gains)
-    if data is not None and data.expert and any(data.expert.get(k) != g
-                                                for k, g in expert_record(gains).items()):
-        raise ValueError(f"data labelled by expert {data.expert}, training with "
-                         f"{cfg.expert_gains!r} = {expert_record(gains)}")
-    if data is None:
-        data = expert_dataset(scenario, cfg.expert_episodes, cfg.seed, log=log, kick=cfg.kick,
-                              gains=gains)
+    scenarios = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
+    if data is not None:
+        data = Mix.of(data)
+        for part in data.parts:
+            if part.expert and any(part.expert.get(k) != g for k, g in expert_record(gains).items()):
+                raise ValueError(f"data labelled by expert {part.expert}, training with "
+                                 f"{cfg.expert_gains!r} = {expert_record(gains)}")
+        if data.sizes != [s.n for s in scenarios]:
+            raise ValueError(f"data of sizes {data.sizes}, scenarios of {[s.n for s in scenarios]}")
+    else:
+        data = Mix.of(expert_dataset(scenarios, cfg.expert_episodes, cfg.seed, log=log,
+                                     kick=cfg.kick, gains=gains))
     model = build(kind, L, aggr=aggr, hidden=hidden)
-    set_normalization(model, data)
+    if init is None:
+        set_normalization(model, data)
+    else:
+        model.load_state_dict(init, strict=True)
     model.to(dev)
     name = f"{kind}_l{L}"
     fits = [fit(model, data, replace(cfg.fit0, seed=cfg.seed), desc=f"{name} expert",
@@ -119,10 +175,8 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
         beta = cfg.beta(k)
         tk = time.perf_counter()
         ctrl = TorchController.from_model(model, name=name)   # ORT on CPU, torch on cuda
-        new = collect(scenario, cfg.episodes_per_iter, seed=20_000 + 100 * cfg.seed + k,
-                      policy=ctrl, beta=beta, gains=gains)
-        new.source[:] = k
-        survived = float(new.alive[:, -1].mean())
+        new = dagger_episodes(cfg, scenarios, ctrl, k, beta, gains)
+        survived = float(np.concatenate([p.alive[:, -1] for p in new.parts]).mean())
         rollout_s = time.perf_counter() - tk
         data = data + new
         rec = fit(model, data, replace(cfg.fit_k, seed=cfg.seed + k), desc=f"{name} dagger {k}",
@@ -131,20 +185,31 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
         dagger.append(dict(iteration=k, beta=beta, episodes=cfg.episodes_per_iter,
                            survived=survived, rollout_seconds=rollout_s,
                            rollout_backend=ctrl.backend_name,
-                           val=rec["best_val"], epochs=rec["epochs"]))
+                           val=rec["best_val"], epochs=rec["epochs"],
+                           by_n={str(p.n): dict(episodes=p.episodes,
+                                                survived=float(p.alive[:, -1].mean()))
+                                 for p in new.parts}))
+        per_n = ", ".join(f"N = {n}: {d['survived']:.0%} of {d['episodes']}"
+                          for n, d in dagger[-1]["by_n"].items())
         log(f"{name} dagger {k}: beta {beta:.3f}, mixture flew {survived:.0%} of episodes "
-            f"without collision, {data.episodes} episodes, val {rec['best_val']:.5f}, "
-            f"{rec['epochs']} epochs")
+            f"without collision{f' ({per_n})' if len(new.parts) > 1 else ''}, "
+            f"{data.episodes} episodes, val {rec['best_val']:.5f}, {rec['epochs']} epochs")
     seconds = time.perf_counter() - t0
     model.cpu()
     capped = sum(f["stop"] == "time cap" for f in fits)
     if capped:
         log(f"{name}: WARNING: {capped} of {len(fits)} fits were cut short by the wall-clock "
             f"safety cap: the weights depend on the machine's speed")
-    meta = dict(dt=scenario.dt, rc=scenario.rc, training_scenario=scenario_record(scenario),
+    records = [scenario_record(s) for s in scenarios]
+    meta = dict(dt=scenarios[0].dt, rc=scenarios[0].rc,
+                training_scenario=dict(records[0], sizes=data.sizes),
+                training_scenarios=records,
                 expert=expert_record(gains), expert_gains=cfg.expert_gains,
                 dataset=dict(episodes=data.episodes, states=data.states,
-                             expert_episodes=int((data.source == 0).sum())),
+                             expert_episodes=int((data.source == 0).sum()),
+                             by_n={str(p.n): dict(episodes=p.episodes, states=p.states,
+                                                  expert_episodes=int((p.source == 0).sum()))
+                                   for p in data.parts}),
                 epochs=int(sum(f["epochs"] for f in fits)),
                 gradient_steps=int(sum(f["gradient_steps"] for f in fits)),
                 time_capped_fits=int(capped), device=dev.type,

@@ -6,6 +6,9 @@ adjacency (E,T,N,N), the expert's label u* (E,T,N,2) for every visited state and
 `collect` rolls out the expert (beta = 1) or the learner mixed with the expert by
 u = beta u* + (1 - beta) u_learner (DAgger's mixture policy); the expert labels every visited
 state either way. Files are npz without pickle; the scenario is recorded as JSON inside.
+
+A Dataset is dense in N, so it holds one swarm size; `Mix` holds one Dataset per size for
+training on several (`crazyflock train --n 20 50 100`), and fitting draws batches of one size.
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ from crazyflock.observe import neighbours, observe
 from crazyflock.rollout import rollout
 
 FORMAT = "crazyflock-dataset/1"
+MIX_FORMAT = "crazyflock-dataset-mix/1"   # several sizes in one file (one size: FORMAT)
+ARRAYS = ("X", "adj", "U", "alive", "source", "beta")
 
 
 def expert_record(gains: ExpertGains = ExpertGains()) -> dict:
@@ -99,27 +104,98 @@ class Dataset:
 
     # ---- files ----------------------------------------------------------------------------
     def save(self, path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        meta = json.dumps(dict(format=FORMAT, scenario=self.scenario, expert=self.expert))
-        np.savez(path, X=self.X, adj=self.adj, U=self.U, alive=self.alive, source=self.source,
-                 beta=self.beta, meta=np.array(meta))
-        return path
+        return _save_npz(path, dict(format=FORMAT, scenario=self.scenario, expert=self.expert),
+                         {k: getattr(self, k) for k in ARRAYS})
 
     @classmethod
     def load(cls, path) -> "Dataset":
+        mix = Mix.load(path)
+        if len(mix.parts) != 1:
+            raise UserError(f"{path}:format: expected {FORMAT!r} (one swarm size), got "
+                            f"{MIX_FORMAT!r} with sizes {mix.sizes}")
+        return mix.parts[0]
+
+    @classmethod
+    def _from_npz(cls, z, meta: dict, suffix: str = "") -> "Dataset":
+        return cls(*(z[k + suffix] for k in ARRAYS), meta.get("scenario", {}),
+                   meta.get("expert", {}))
+
+    @property
+    def n(self) -> int:
+        """Robots per swarm."""
+        return int(self.X.shape[2])
+
+
+@dataclass
+class Mix:
+    """Episodes at several swarm sizes: one `Dataset` per N, ascending N (a Dataset is dense in
+    N). Fitting splits, draws and batches each part on its own (`crazyflock.learn.train`), so a
+    batch's windows share N; normalization pools every part. One part behaves, saves and
+    loads exactly as that Dataset."""
+    parts: list[Dataset]
+
+    @classmethod
+    def of(cls, data) -> "Mix":
+        """A Mix as is; a Dataset as the Mix of its one size."""
+        return data if isinstance(data, Mix) else cls([data])
+
+    @property
+    def sizes(self) -> list[int]:
+        return [p.n for p in self.parts]
+
+    @property
+    def episodes(self) -> int:
+        return sum(p.episodes for p in self.parts)
+
+    @property
+    def states(self) -> int:
+        return sum(p.states for p in self.parts)
+
+    @property
+    def source(self) -> np.ndarray:
+        return np.concatenate([p.source for p in self.parts])
+
+    def __add__(self, other) -> "Mix":
+        """Aggregate: each of `other`'s sizes joins this Mix's part of that N (a new N a part
+        of its own)."""
+        parts = {p.n: p for p in self.parts}
+        for p in Mix.of(other).parts:
+            parts[p.n] = parts[p.n] + p if p.n in parts else p
+        return Mix([parts[n] for n in sorted(parts)])
+
+    def save(self, path) -> Path:
+        """One size: the plain Dataset file (FORMAT); several: MIX_FORMAT, part i's arrays
+        suffixed with i."""
+        if len(self.parts) == 1:
+            return self.parts[0].save(path)
+        meta = dict(format=MIX_FORMAT, sizes=self.sizes,
+                    parts=[dict(scenario=p.scenario, expert=p.expert) for p in self.parts])
+        return _save_npz(path, meta, {f"{k}{i}": getattr(p, k) for i, p in enumerate(self.parts)
+                                      for k in ARRAYS})
+
+    @classmethod
+    def load(cls, path) -> "Mix":
+        """A file of either format (npz without pickle), or a UserError naming it."""
         path = Path(path)
         if not path.is_file():
             raise UserError(f"{path}: dataset file missing")
         try:
             with np.load(path, allow_pickle=False) as z:
                 meta = json.loads(str(z["meta"]))
-                if meta.get("format") != FORMAT:
-                    raise UserError(f"{path}:format: expected {FORMAT!r}")
-                return cls(z["X"], z["adj"], z["U"], z["alive"], z["source"], z["beta"],
-                           meta.get("scenario", {}), meta.get("expert", {}))
-        except (ValueError, KeyError, OSError) as exc:
+                if meta.get("format") == FORMAT:
+                    return cls([Dataset._from_npz(z, meta)])
+                if meta.get("format") != MIX_FORMAT:
+                    raise UserError(f"{path}:format: expected {FORMAT!r} or {MIX_FORMAT!r}")
+                return cls([Dataset._from_npz(z, m, str(i)) for i, m in enumerate(meta["parts"])])
+        except (ValueError, KeyError, TypeError, OSError) as exc:
             raise UserError(f"{path}: not a crazyflock dataset ({exc})") from None
+
+
+def _save_npz(path, meta: dict, arrays: dict) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, **arrays, meta=np.array(json.dumps(meta)))
+    return path
 
 
 def collect(scenario, batch: int, seed: int, policy=None, beta: float = 1.0,

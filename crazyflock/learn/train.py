@@ -5,6 +5,11 @@ epoch, early stopping on held-out *episodes* (ticks of one episode are too corre
 the best validation state restored. Each epoch draws every `stride`-th visited tick of every
 training episode with a fresh random phase: epochs stay cheap yet see different ticks.
 
+Several swarm sizes (a `Mix`): every size is split, drawn and cut into batches on its own --
+a batch's windows share N, so they stack -- and the sizes' batches are interleaved evenly
+through each epoch; the validation loss pools every size's held-out episodes. One size is
+exactly the one-Dataset fit (same draws, same order, same weights).
+
 The budget is epochs (`FitConfig.epochs`), never wall-clock: with the same data, config and seed
 (and a fixed number of torch threads) a fit gives bit-identical weights on CPU. `max_seconds` is
 only an optional safety cap; a fit it cuts short is recorded with stop = "time cap".
@@ -20,7 +25,7 @@ import torch
 
 from tqdm import tqdm
 
-from crazyflock.learn.data import Dataset
+from crazyflock.learn.data import Dataset, Mix
 from crazyflock.learn.models import FlockNet
 
 DEVICES = ("auto", "cpu", "cuda")
@@ -47,13 +52,15 @@ def split(data: Dataset, every: int):
     return e[~val], e[val]
 
 
-def set_normalization(model: FlockNet, data: Dataset) -> None:
+def set_normalization(model: FlockNet, data: Dataset | Mix) -> None:
     """Robust input standardization and action scale from the data (stored as buffers):
-    mean/std of each feature after clipping it to its 0.5..99.5 percentiles."""
-    X = data.X[data.alive].reshape(-1, data.X.shape[-1]).astype(np.float64)
+    mean/std of each feature after clipping it to its 0.5..99.5 percentiles (every size's
+    robot-states pooled)."""
+    parts = Mix.of(data).parts
+    X = np.concatenate([p.X[p.alive].reshape(-1, p.X.shape[-1]) for p in parts]).astype(np.float64)
     lo, hi = np.percentile(X, [0.5, 99.5], axis=0)
     Xc = np.clip(X, lo, hi)
-    U = data.U[data.alive].reshape(-1, 2).astype(np.float64)
+    U = np.concatenate([p.U[p.alive].reshape(-1, 2) for p in parts]).astype(np.float64)
     with torch.no_grad():
         model.obs_mean.copy_(torch.as_tensor(Xc.mean(0)))
         model.obs_std.copy_(torch.as_tensor(np.maximum(Xc.std(0), 1e-3)))
@@ -79,28 +86,59 @@ def _loss(model, data, e, t):
     return (((u - torch.from_numpy(U).to(dev)) / model.u_scale) ** 2).mean()
 
 
-def evaluate_loss(model, data: Dataset, episodes, stride: int, batch: int = 64) -> float:
+def _loss_sum(model, data: Dataset, episodes, stride: int, batch: int = 64):
+    """(summed loss, samples) over every `stride`-th visited tick of `episodes`."""
     sub = data.subset(episodes)
     e, t = sub.indices(stride)
-    if len(e) == 0:
-        return float("nan")
     total = 0.0
     with torch.no_grad():
         for k in range(0, len(e), batch):
             total += float(_loss(model, sub, e[k:k + batch], t[k:k + batch])) * len(e[k:k + batch])
-    return total / len(e)
+    return total, len(e)
 
 
-def fit(model: FlockNet, data: Dataset, cfg: FitConfig = FitConfig(), desc: str = "train",
+def evaluate_loss(model, data: Dataset, episodes, stride: int, batch: int = 64) -> float:
+    total, count = _loss_sum(model, data, episodes, stride, batch)
+    return total / count if count else float("nan")
+
+
+def pooled_loss(model, parts, episodes, stride: int) -> float:
+    """evaluate_loss over several sizes' episodes (episodes[i] of parts[i]), per sample."""
+    sums = [_loss_sum(model, p, e, stride) for p, e in zip(parts, episodes)]
+    count = sum(c for _, c in sums)
+    return sum(s for s, _ in sums) / count if count else float("nan")
+
+
+def epoch_batches(parts, stride: int, batch: int, rng: np.random.Generator):
+    """One epoch's batches [(part index, e, t)]: each part's every `stride`-th visited tick
+    (random phase) in random order, cut into batches of that part alone; the parts' batches
+    interleaved evenly (batch j of a part's n at (j + 0.5) / n of the epoch, ties in part
+    order), so every size is drawn throughout the epoch. One part: its batches in order."""
+    out, keys = [], []
+    for i, part in enumerate(parts):
+        e, t = part.indices(stride, rng)
+        order = rng.permutation(len(e))
+        chunks = [order[k:k + batch] for k in range(0, len(order), batch)]
+        out += [(i, e[c], t[c]) for c in chunks]
+        keys += [(j + 0.5) / len(chunks) for j in range(len(chunks))]
+    return [out[k] for k in np.argsort(keys, kind="stable")]
+
+
+def fit(model: FlockNet, data: Dataset | Mix, cfg: FitConfig = FitConfig(), desc: str = "train",
         progress: bool | None = None, log=None) -> dict:
     """Fit in place on the model's device; returns a record (epochs and gradient steps run,
-    best/last losses, seconds, stop reason: "max epochs", "early stopping" or "time cap")."""
+    best/last losses, seconds, stop reason: "max epochs", "early stopping" or "time cap").
+    Held-out episodes: every `val_every`-th of each size. epochs = 0 leaves the weights as
+    given and records their held-out loss."""
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
-    train_e, val_e = split(data, cfg.val_every)
-    if len(val_e) == 0:
-        raise ValueError(f"need at least {cfg.val_every} episodes for a held-out split")
-    tr = data.subset(train_e)
+    parts = Mix.of(data).parts
+    splits = [split(p, cfg.val_every) for p in parts]
+    if any(len(v) == 0 for _, v in splits):
+        raise ValueError(f"need at least {cfg.val_every} episodes of each swarm size for a "
+                         f"held-out split, got {[p.episodes for p in parts]}")
+    tr = [p.subset(e) for p, (e, _) in zip(parts, splits)]
+    val_e = [v for _, v in splits]
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
     sched = torch.optim.lr_scheduler.ExponentialLR(opt, gamma=cfg.lr_decay)
     best, best_state, bad, stop = float("inf"), None, 0, "max epochs"
@@ -110,21 +148,19 @@ def fit(model: FlockNet, data: Dataset, cfg: FitConfig = FitConfig(), desc: str 
               else not progress, leave=False) as bar:
         for epoch in range(cfg.epochs):
             model.train()
-            e, t = tr.indices(cfg.stride, rng)
-            order = rng.permutation(len(e))
-            run = 0.0
-            for k in range(0, len(order), cfg.batch):
-                idx = order[k:k + cfg.batch]
-                loss = _loss(model, tr, e[idx], t[idx])
+            run, samples = 0.0, 0
+            for i, e, t in epoch_batches(tr, cfg.stride, cfg.batch, rng):
+                loss = _loss(model, tr[i], e, t)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
                 steps += 1
-                run += float(loss.detach()) * len(idx)
+                run += float(loss.detach()) * len(e)
+                samples += len(e)
             sched.step()
             model.eval()
-            val = evaluate_loss(model, data, val_e, cfg.val_stride)
-            train_loss = run / max(len(order), 1)
+            val = pooled_loss(model, parts, val_e, cfg.val_stride)
+            train_loss = run / max(samples, 1)
             history.append((train_loss, val))
             if val < best * (1 - cfg.min_delta):
                 best, bad = val, 0
@@ -146,7 +182,10 @@ def fit(model: FlockNet, data: Dataset, cfg: FitConfig = FitConfig(), desc: str 
     if best_state is not None:
         model.load_state_dict(best_state)
     model.eval()
+    if not history:                     # epochs = 0: the given weights' held-out loss
+        best, stop = pooled_loss(model, parts, val_e, cfg.val_stride), "no epochs"
     return dict(epochs=len(history), gradient_steps=steps, best_val=best,
                 last_train=history[-1][0] if history else None,
-                seconds=time.perf_counter() - t0, stop=stop, train_states=int(tr.states),
-                val_episodes=int(len(val_e)), config=asdict(cfg))
+                seconds=time.perf_counter() - t0, stop=stop,
+                train_states=int(sum(p.states for p in tr)),
+                val_episodes=int(sum(len(v) for v in val_e)), config=asdict(cfg))
