@@ -212,18 +212,17 @@ def test_diagnostic_tools_fly_the_one_rollout(crashy):
     np.testing.assert_array_equal(states["alive"], ticks[:, None] < ref.world.collided_at)
 
 
-def _cli(*args):
-    return subprocess.run([sys.executable, "-m", "crazyflock.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+def test_sim_backend_flag(folder, capsys):
+    """In this process (crazyflock.cli.main): test_sim_cli runs `sim`'s errors in a real one."""
+    from crazyflock.cli import main
 
-
-def test_sim_backend_flag(folder):
-    r = _cli("sim", "--controller", str(folder), "--n", "6", "--trials", "2", "--steps", "5",
-             "--backend", "torch", "--no-progress")
-    assert r.returncode == 0, r.stderr
-    r = _cli("sim", "--controller", "saber", "--backend", "ort", "--no-progress")
-    assert r.returncode == 2 and "--backend applies to model folders only" in r.stderr
-    assert "Traceback" not in r.stderr
+    assert main(["sim", "--controller", str(folder), "--n", "6", "--trials", "2", "--steps", "5",
+                 "--backend", "torch", "--no-progress"]) == 0
+    capsys.readouterr()
+    assert main(["sim", "--controller", "saber", "--backend", "ort", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "--backend applies to model folders only" in err and len(err.strip().splitlines()) == 1
+    assert "Traceback" not in err
 
 
 def test_bench_sim_policy_smoke():
