@@ -180,7 +180,7 @@ def test_ticks_csv_cells(tmp_path):
 def test_shaper_predicts_the_state_the_drone_will_act_on():
     """control.predict_s: the policy's input is each position carried forward at its measured
     velocity by its state age (at most 0.1 s) plus predict_s, whatever was commanded; 0 leaves
-    the measurement alone."""
+    the measurement alone. In the policy frame (here world / 0.5), an unknown state is 0."""
     from crazyflock.station.config import Control
     from crazyflock.station.frames import FrameMap
     from crazyflock.station.shaping import Shaper
@@ -193,12 +193,15 @@ def test_shaper_predicts_the_state_the_drone_will_act_on():
     vel = np.array([[1.0, 0.0, 0.0], [0.0, -0.5, 0.0], [np.nan, np.nan, np.nan]])
     age = np.array([0.01, 0.5, np.nan])          # 0.5 s: carried forward 0.1 s at most
     sh = shaper(0.04)
-    expect = [[0.05, 0.0], [0.5, 0.5 - 0.5 * 0.14], [0.2, 0.0]]
-    p, v = sh.predict(pos, vel, age)
+    expect = np.array([[0.05, 0.0], [0.5, 0.5 - 0.5 * 0.14], [0.2, 0.0]]) / 0.5
+    p, v = sh.policy_inputs(pos, vel, age)
     np.testing.assert_allclose(p, expect)
-    np.testing.assert_array_equal(v, vel[:, :2])             # an unknown velocity stays unknown
+    np.testing.assert_array_equal(v, [[2.0, 0.0], [0.0, -1.0], [0.0, 0.0]])   # unknown: 0
     sh.step(np.array([[20.0, 0.0], [0.0, 2.0], [0.0, 0.0]]), pos, np.zeros((3, 3)), np.ones(3, bool))
-    np.testing.assert_allclose(sh.predict(pos, vel, age)[0], expect)   # the command plays no part
-    p0, v0 = shaper(0.0).predict(pos, vel, age)
-    np.testing.assert_array_equal(p0, pos[:, :2])
-    np.testing.assert_array_equal(v0, vel[:, :2])
+    np.testing.assert_allclose(sh.policy_inputs(pos, vel, age)[0], expect)   # the command plays no part
+    p0, v0 = shaper(0.0).policy_inputs(pos, vel, age)
+    np.testing.assert_array_equal(p0, pos[:, :2] / 0.5)
+    np.testing.assert_array_equal(v0, [[2.0, 0.0], [0.0, -1.0], [0.0, 0.0]])
+    lost = pos.copy()
+    lost[1] = np.nan                             # no position: 0 in the policy's input
+    np.testing.assert_array_equal(shaper(0.04).policy_inputs(lost, vel, age)[0][1], [0.0, 0.0])

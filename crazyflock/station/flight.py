@@ -372,9 +372,7 @@ class FlightRunner:
             self.policy.reset()
             self.shaper.reset(snap.pos)
         p_r, v_r = c.leader
-        p_w, v_w = self.shaper.predict(snap.pos, snap.vel, snap.age)     # control.predict_s
-        pp = np.where(np.isfinite(p_w), fm.pos_to_policy(p_w), 0.0)
-        vp = np.where(np.isfinite(v_w), fm.vec_to_policy(v_w), 0.0)
+        pp, vp = self.shaper.policy_inputs(snap.pos, snap.vel, snap.age)   # control.predict_s
         prp, vrp = fm.pos_to_policy(p_r), fm.vec_to_policy(v_r)
         u = self.policy.step(pp, vp, prp, vrp, self._policy_obstacles(), active=active)
         if not np.isfinite(u.sum()) and not np.isfinite(u[active]).all():   # the sum: one call a tick

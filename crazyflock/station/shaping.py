@@ -69,6 +69,8 @@ class Shaper:
         self.v_cmd = np.zeros((n, 2))
         self.p_cmd = np.zeros((n, 2))
         self._kernel, self._array = _K.shape_kernel, _K.kernel_array   # (_kernels.warm_up: compiled)
+        self._inputs_kernel = _K.policy_inputs_kernel
+        self._predict_s, self._offset = float(control.predict_s or 0.0), tuple(map(float, frame.offset))
         # the kernel's scalars, and the box position commands stay in (ARENA_MARGIN inside)
         self._scale, self._lead_s = float(frame.scale), float(control.velocity_lead_s)
         self._gain, self._max_pos_lead = float(control.altitude_gain), float(control.max_position_lead_m)
@@ -79,19 +81,21 @@ class Shaper:
         self.v_cmd[:] = 0.0
         self.p_cmd[:] = _finite_or(pos[:, :2], 0.0)
 
-    def predict(self, pos: np.ndarray, vel: np.ndarray, age: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """World x, y position and velocity (N, 2) the policy is given: each drone's measured
-        position carried forward at its measured velocity by its state age plus
-        control.predict_s (0: the measurement as it is). The policy learned on a world that
-        answers its command at once; a Crazyflie answers some 50 ms later (state age, setpoint
-        transport, attitude loop), and the policy's close-range avoidance then brakes late
-        (docs/flying.md). Constant velocity on purpose: folding the last command into the
-        prediction closes a loop through the policy that oscillated tick to tick."""
-        p, v = pos[:, :2], vel[:, :2]
-        if not self.ctl.predict_s:
-            return p, v
-        h = np.clip(_finite_or(age, 0.0), 0.0, MAX_PREDICT_AGE_S) + self.ctl.predict_s
-        return p + h[:, None] * _finite_or(v, 0.0), v
+    def policy_inputs(self, pos: np.ndarray, vel: np.ndarray,
+                      age: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The x, y positions and velocities (N, 2) the policy is given, in its frame (0 where a
+        state is unknown): each drone's measured position carried forward at its measured
+        velocity by its state age (at most MAX_PREDICT_AGE_S) plus control.predict_s (0: the
+        measurement as it is). The policy learned on a world that answers its command at once; a
+        Crazyflie answers some 50 ms later (state age, setpoint transport, attitude loop), and the
+        policy's close-range avoidance then brakes late (docs/flying.md). Constant velocity on
+        purpose: folding the last command into the prediction closes a loop through the policy
+        that oscillated tick to tick. One kernel call (station/_kernels.py)."""
+        arr = self._array
+        pp, vp = np.empty((self.n, 2)), np.empty((self.n, 2))
+        self._inputs_kernel(arr(pos), arr(vel), arr(age), self._predict_s, MAX_PREDICT_AGE_S,
+                            self._offset[0], self._offset[1], self._scale, pp, vp)
+        return pp, vp
 
     def step(self, u: np.ndarray, pos: np.ndarray, vel: np.ndarray, active: np.ndarray) -> Setpoints:
         """u (N, 2) policy frame; pos, vel (N, 3) measured world states (nan: unknown). One kernel
