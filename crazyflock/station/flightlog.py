@@ -45,7 +45,7 @@ class FlightLog:
         n = len(labels)
         if self._prepared != (labels, uris):
             self._prepare(labels, uris)
-        lead = ",,," if leader is None else ",".join(_cells([float(x) for x in (*leader[0], *leader[1])]))
+        lead = ",,," if leader is None else ",".join(_cells(np.concatenate(leader, dtype=float).tolist()))
         # the numeric cells of all N rows in one %-format call (per-cell formatting in Python
         # cost ~0.4 ms a tick at N = 20); nan / inf cells print empty, as _cells writes them
         col = _column
