@@ -98,6 +98,8 @@ def test_fit_batches_hold_one_size_and_draw_every_size(two):
     first = seen[:per_epoch]
     assert set(first[:len(first) // 2]) == {4, 6}                     # interleaved
     assert rec["val_episodes"] == 2                                    # one held out per size
+    lo, hi = min(rec["val_by_n"].values()), max(rec["val_by_n"].values())  # kept weights, per size
+    assert set(rec["val_by_n"]) == {"4", "6"} and lo - 1e-9 <= rec["best_val"] <= hi + 1e-9
 
 
 def test_one_size_through_the_mix_is_the_one_size_training(two):

@@ -122,7 +122,10 @@ def run(args) -> int:
 
         log(f"crazyflock train, device {device.type}, recipe {json.dumps(recipe)}")
         if init is not None:
-            log(f"warm start from {init[1]['folder']} (weights sha256 {init[1]['weights_sha256']})")
+            log(f"warm start from {init[1]['folder']} (weights sha256 {init[1]['weights_sha256']})"
+                + ("" if init[1]["expert_gains"] in (None, args.expert_gains) else
+                   f"; note: it was trained with expert gains {init[1]['expert_gains']!r}, these "
+                   f"labels are {args.expert_gains!r}, its normalization is kept"))
         data = expert_dataset(scenarios, cfg.expert_episodes, cfg.seed,
                               cache=Path(args.data) if args.data else None, log=log, kick=cfg.kick,
                               gains=gain_set(args.expert_gains))

@@ -25,9 +25,8 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-import torch
-
 import numpy as np
+import torch
 
 from crazyflock.control.expert import DEFAULT_GAIN_SET, ExpertGains, gain_set
 from crazyflock.learn.controller import TorchController
@@ -57,6 +56,11 @@ class DaggerConfig:
 PART_SEED = 1_000_000     # seed offset of the i-th swarm size (ascending N)
 
 
+def by_size(scenario) -> list:
+    """One scenario, or several (one per swarm size), as a list in ascending N."""
+    return sorted(scenario, key=lambda s: s.n) if isinstance(scenario, (list, tuple)) else [scenario]
+
+
 def share(total: int, parts: int, first: int = 0) -> list[int]:
     """`total` split over `parts` as evenly as can be, the remainder one each to the parts
     from index `first` on (cyclically)."""
@@ -70,7 +74,7 @@ def expert_dataset(scenario, episodes: int, seed: int, cache: Path | None = None
     size in ascending N (a Mix; `episodes` split over them by `share`). Cached as npz when
     `cache` is given; a cache is used only if its sizes, episodes, scenarios and expert all
     match, else rebuilt."""
-    scenarios = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
+    scenarios = by_size(scenario)
     counts = share(episodes, len(scenarios))
     want = dict(expert_record(gains), kick=float(kick))
     if cache is not None and Path(cache).is_file():
@@ -147,7 +151,7 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
     dev = resolve_device(device)
     torch.manual_seed(cfg.seed)
     gains = gain_set(cfg.expert_gains)
-    scenarios = list(scenario) if isinstance(scenario, (list, tuple)) else [scenario]
+    scenarios = by_size(scenario)
     if data is not None:
         data = Mix.of(data)
         for part in data.parts:

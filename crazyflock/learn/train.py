@@ -184,7 +184,9 @@ def fit(model: FlockNet, data: Dataset | Mix, cfg: FitConfig = FitConfig(), desc
     model.eval()
     if not history:                     # epochs = 0: the given weights' held-out loss
         best, stop = pooled_loss(model, parts, val_e, cfg.val_stride), "no epochs"
-    return dict(epochs=len(history), gradient_steps=steps, best_val=best,
+    by_n = {} if len(parts) == 1 else dict(val_by_n={   # the kept weights' loss at each size
+        str(p.n): evaluate_loss(model, p, v, cfg.val_stride) for p, v in zip(parts, val_e)})
+    return dict(**by_n, epochs=len(history), gradient_steps=steps, best_val=best,
                 last_train=history[-1][0] if history else None,
                 seconds=time.perf_counter() - t0, stop=stop,
                 train_states=int(sum(p.states for p in tr)),
