@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from crazyflock.learn.dagger import DaggerConfig, share, train_policy
+from crazyflock.learn.dagger import DaggerConfig, expert_dataset, share, train_policy
 from crazyflock.learn.data import FORMAT, Dataset, Mix, collect
 from crazyflock.learn.models import build
 from crazyflock.learn.train import FitConfig, fit, set_normalization
@@ -71,6 +71,21 @@ def test_mix_aggregates_by_size_and_round_trips(two, tmp_path):
     with np.load(one, allow_pickle=False) as z:
         assert json.loads(str(z["meta"]))["format"] == FORMAT
     assert np.array_equal(Dataset.load(one).U, mix.parts[0].U)
+
+
+def test_expert_cache_keys_on_the_sizes(tmp_path):
+    """The --data cache is used only for the same sizes (in any order given); another set of
+    sizes rebuilds it. The smallest size of a mix is drawn as a one-size training draws it."""
+    s4, s6 = training_scenario(4, steps=30), training_scenario(6, steps=30)
+    cache, logs = tmp_path / "expert.npz", []
+    a = expert_dataset([s6, s4], 12, 0, cache=cache, log=logs.append)
+    b = expert_dataset([s4, s6], 12, 0, cache=cache, log=logs.append)
+    assert a.sizes == b.sizes == [4, 6] and str(cache) in logs[-1]
+    assert all(np.array_equal(p.X, q.X) for p, q in zip(a.parts, b.parts))
+    one = expert_dataset(s4, 6, 0, cache=cache, log=logs.append)
+    assert str(cache) not in logs[-1] and Mix.load(cache).sizes == [4]
+    assert isinstance(one, Dataset) and np.array_equal(one.X, a.parts[0].X)
+    assert np.array_equal(one.U, a.parts[0].U)
 
 
 def test_fit_batches_hold_one_size_and_draw_every_size(two):
