@@ -323,7 +323,7 @@ class PolicyRunner:
             if a.shape not in ((self.n,), batch_shape + (self.n,)):
                 raise ValueError(f"active: expected ({self.n},) bools, got shape {a.shape}")
             act = a if a.shape == batch_shape + (self.n,) else np.broadcast_to(a, batch_shape + (self.n,))
-        if not np.isfinite(p.sum() + v.sum()):   # one test for the usual all-finite tick
+        if not (np.isfinite(p).all() and np.isfinite(v).all()):   # the usual tick: all finite
             self._check_finite(p, v, act)
         if act is not None and act.all():
             act = None

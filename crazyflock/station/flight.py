@@ -375,7 +375,7 @@ class FlightRunner:
         pp, vp = self.shaper.policy_inputs(snap.pos, snap.vel, snap.age)   # control.predict_s
         prp, vrp = fm.pos_to_policy(p_r), fm.vec_to_policy(v_r)
         u = self.policy.step(pp, vp, prp, vrp, self._policy_obstacles(), active=active)
-        if not np.isfinite(u.sum()) and not np.isfinite(u[active]).all():   # the sum: one call a tick
+        if not np.isfinite(u).all() and not np.isfinite(u[active]).all():   # the usual tick: 2 calls
             bad = [self.labels[i] for i in np.flatnonzero(active & ~np.isfinite(u).all(1))]
             m.land_all(f"non-finite policy output for {', '.join(bad)}", "error", now, EXIT_SAFETY, c)
             c.fly = False
