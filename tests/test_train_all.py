@@ -158,7 +158,14 @@ def test_fit_batches_counts_the_recipe_by_hand():
     t = train_all.train_arguments(list(train_all.UNIFORM))
     refits = [-(-(e * 120) // 32) for e in (35, 40, 45, 50, 55)]
     assert refits == [132, 150, 169, 188, 207]
-    assert train_all.fit_batches(t) == 26 * 113 + 8 * sum(refits)
+    assert train_all.fit_batches(t) == {20: 26 * 113 + 8 * sum(refits)}
+    # two sizes, 600 ticks: 18 expert episodes per size (15 for training), each refit adds
+    # 3 + 3: refit k trains on 18 + 3k episodes per size minus every 6th; 60 ticks per epoch
+    two = train_all.train_arguments([*train_all.UNIFORM, "--n", "20", "50", "--steps", "600"])
+    per = [-(-(e * 60) // 32) for e in (15, 18, 20, 23, 25, 28)]
+    assert per == [29, 34, 38, 44, 47, 53]
+    assert train_all.fit_batches(two) == {20: 26 * 29 + 8 * sum(per[1:]),
+                                          50: 26 * 29 + 8 * sum(per[1:])}
 
 
 def _summary(c, mae):

@@ -170,13 +170,14 @@ def train_arguments(extra):
 def build_data(path: Path, extra, seed: int) -> None:
     """The expert dataset the local trainings of one seed share (built once, before the jobs;
     the same call `crazyflock train --data` makes, so the trainings find it valid)."""
+    from crazyflock.commands.train import sizes
     from crazyflock.control.expert import gain_set
     from crazyflock.learn.dagger import expert_dataset
     from crazyflock.world import training_scenario
 
-    t = train_arguments(extra)
-    expert_dataset(training_scenario(t.n, t.steps), t.expert_episodes, seed, cache=path,
-                   kick=t.kick, gains=gain_set(t.expert_gains))
+    t = train_arguments(extra)   # one size or several (a one-size list: the one-size file)
+    expert_dataset([training_scenario(n, t.steps) for n in sizes(t)], t.expert_episodes, seed,
+                   cache=path, kick=t.kick, gains=gain_set(t.expert_gains))
 
 
 def report(rec: dict, out_folder: str) -> int:
@@ -346,26 +347,33 @@ def run_ray(args, todo, gains: str):
     return codes, recs, results
 
 
-def fit_batches(t) -> int:
-    """Training batches of one `crazyflock train` with parsed arguments `t`: the expert fit's
-    epochs over its training episodes, then each DAgger refit's over the grown dataset (every
-    6th episode held out, every 10th tick per epoch, 32 swarm-ticks per batch: FitConfig's
-    defaults). Early stopping can only make it fewer."""
+def fit_batches(t) -> dict[int, int]:
+    """Training batches of one `crazyflock train` with parsed arguments `t`, per training swarm
+    size: the expert fit's epochs over its training episodes, then each DAgger refit's over the
+    grown dataset (episodes shared over the sizes as `crazyflock train` shares them, every 6th
+    episode of a size held out, every 10th tick per epoch, 32 swarm-ticks of one size per
+    batch: FitConfig's defaults). Early stopping can only make it fewer."""
     import math
 
+    from crazyflock.commands.train import sizes
+    from crazyflock.learn.dagger import share
     from crazyflock.learn.train import FitConfig
     from crazyflock.world.scenario import default_steps
 
     f = FitConfig()
-    ticks = t.steps or default_steps(t.n)
+    ns = sizes(t)
+    episodes = [share(t.expert_episodes, len(ns))]
+    for k in range(1, t.iterations + 1):
+        new = share(t.episodes_per_iter, len(ns), first=k - 1)
+        episodes.append([a + b for a, b in zip(episodes[-1], new)])
 
-    def per_epoch(episodes):
-        train = episodes - episodes // f.val_every
-        return math.ceil(train * math.ceil(ticks / f.stride) / f.batch)
+    def per_epoch(n, e):
+        train = e - e // f.val_every
+        return math.ceil(train * math.ceil((t.steps or default_steps(n)) / f.stride) / f.batch)
 
-    return t.epochs * per_epoch(t.expert_episodes) + sum(
-        t.dagger_epochs * per_epoch(t.expert_episodes + k * t.episodes_per_iter)
-        for k in range(1, t.iterations + 1))
+    return {n: t.epochs * per_epoch(n, episodes[0][i])
+            + sum(t.dagger_epochs * per_epoch(n, ep[i]) for ep in episodes[1:])
+            for i, n in enumerate(ns)}
 
 
 def batch_seconds(kind: str, L: int, aggr: str, n: int, repeats: int = 6) -> float:
@@ -399,18 +407,19 @@ def batch_seconds(kind: str, L: int, aggr: str, n: int, repeats: int = 6) -> flo
 def estimate(args, todo) -> None:
     """Print the study's training cost from measured per-batch CPU time x counted batches."""
     total, seen = 0.0, {}
-    print("| model | batches per training | CPU s per batch | CPU s per training |")
+    print("| model | batches per training | CPU s per batch (per training N) | CPU s per training |")
     print("|---|---|---|---|")
     for job in todo:
         argv = job["argv"]
         t = train_arguments([a for i, a in enumerate(argv) if i >= 6] + ["--L", argv[3]])
         if job["name"] not in seen:
-            kind = argv[1]
-            sec = batch_seconds(kind, int(argv[3]), t.aggr, t.n)
-            seen[job["name"]] = (fit_batches(t), sec)
-            print(f"| {job['name']} | {seen[job['name']][0]} | {sec:.3f} | "
-                  f"{seen[job['name']][0] * sec:.0f} |", flush=True)
-        total += seen[job["name"]][0] * seen[job["name"]][1]
+            batches = fit_batches(t)
+            sec = {n: batch_seconds(argv[1], int(argv[3]), t.aggr, n) for n in batches}
+            seen[job["name"]] = sum(b * sec[n] for n, b in batches.items())
+            print(f"| {job['name']} | {sum(batches.values())} | "
+                  f"{' / '.join(f'{sec[n]:.3f}' for n in batches)} | "
+                  f"{seen[job['name']]:.0f} |", flush=True)
+        total += seen[job["name"]]
     print(f"\n{len(todo)} trainings: {total / 3600:.1f} core-hours of training batches, "
           f"{total / 3600 / max(args.jobs, 1):.1f} h of wall time at --jobs {args.jobs} on idle "
           "cores (validation, DAgger rollouts and the cells come on top)")
