@@ -151,6 +151,25 @@ def test_resume_keeps_finished_trainings_and_retrains_another_recipe(local_study
         assert summary["completion_rate"] == local_cells[key]["completion_rate"], key
 
 
+@pytest.mark.slow
+def test_evaluate_only_reports_a_partial_study_and_trains_nothing(local_study, tmp_path):
+    out = tmp_path / "study"
+    src, dst = local_study / "seed0" / "stgnn_l1", out / "seed0" / "stgnn_l1"
+    dst.mkdir(parents=True)   # seed 0 finished, seed 1 not started
+    for f in src.iterdir():
+        (dst / f.name).write_bytes(f.read_bytes())
+    assert train_all.main(["--out", str(out), "--data", str(tmp_path / "expert_{seed}.npz"),
+                           "--evaluate-only", *TINY, *TINY_TRAIN]) == 0
+    assert not (out / "seed1" / "stgnn_l1" / "weights.pt").exists()
+    doc, cells = _cells(out)
+    assert [t["returncode"] for t in doc["trainings"]] == [0, None]
+    assert set(cells) == {("expert", None, 20), ("saber", None, 20), ("stgnn_l1", 0, 20)}
+    r = subprocess.run([sys.executable, str(ROOT / "tools" / "reproduce_tables.py"), "--study",
+                        str(out)], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "| stgnn_l1 | 1 | " in r.stdout and r.stdout.count("| 0 | 1 |") == 1   # 1 not trained
+
+
 def test_fit_batches_counts_the_recipe_by_hand():
     # uniform recipe at N = 20 (1200 ticks, every 10th, 32 per batch, every 6th episode held
     # out): expert fit 26 epochs x ceil(30 * 120 / 32) = 113 batches; refit k over 36 + 6k
@@ -201,7 +220,7 @@ def test_study_report_tests_the_claims_with_the_seed_spread(tmp_path):
            "the means, within the seed spread." in text
     assert "below DGNN L=3 (1.200 ± 0.200 vs 3.000 ± 0.000): holds." in text
     assert "below TGNN L=3 (1.200 ± 0.200 vs 1.300 ± 0.200): holds on the means" in text
-    assert "| stgnn_l3 | 3 | 11 ± 1 | 0 |" in text
+    assert "| stgnn_l3 | 3 | 11 ± 1 | 0 | 0 |" in text
     missing = subprocess.run([sys.executable, str(ROOT / "tools" / "reproduce_tables.py"),
                               "--study", str(tmp_path / "none")], capture_output=True, text=True)
     assert missing.returncode == 1 and "no cells.json" in missing.stderr

@@ -240,14 +240,16 @@ def study_doc(doc, res, source: str) -> str:
               "\"holds\": true beyond one std of each side; \"on the means\": true of the means "
               "but the seed spreads overlap.", ""] + study_claims(res, sizes)
     secs = {}
-    for t in doc["trainings"]:
-        secs.setdefault(t["name"], []).append(t["seconds"])
+    for t in doc["trainings"]:   # returncode None: not trained yet (train_all --evaluate-only)
+        secs.setdefault(t["name"], []).append(t["seconds"] if t["returncode"] is not None else None)
     lines += ["", "## Trainings (wall s per training, as the executor saw them)", "",
-              "| model | seeds | wall s (mean ± std) | failed |", "|---|---|---|---|"]
+              "| model | seeds trained | wall s (mean ± std) | failed | not trained yet |",
+              "|---|---|---|---|---|"]
     for m, ss in secs.items():
         mean, std, k = seed_stats(ss)
-        failed = sum(t["returncode"] != 0 for t in doc["trainings"] if t["name"] == m)
-        lines.append(f"| {m} | {k} | {mean:.0f} ± {std:.0f} | {failed} |")
+        failed = sum(t["returncode"] not in (0, None) for t in doc["trainings"] if t["name"] == m)
+        wall = "-" if mean is None else f"{mean:.0f} ± {std:.0f}"
+        lines.append(f"| {m} | {k} | {wall} | {failed} | {ss.count(None)} |")
     total = sum(t["seconds"] for t in doc["trainings"])
     lines += ["", f"Sum of the trainings' wall times: {total / 60:.1f} min.", ""]
     return "\n".join(lines)

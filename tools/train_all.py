@@ -113,6 +113,12 @@ def finished_training(job: dict) -> dict | None:
                 seconds=float(meta.get("train_seconds", 0.0)), cmd="(resumed)", log="")
 
 
+def untrained(job: dict) -> dict:
+    """--evaluate-only: the record of a training that is not there (returncode None)."""
+    return dict(name=job["name"], seed=job["seed"], returncode=None, seconds=0.0,
+                cmd="(not trained)", log="")
+
+
 def train_job_remote(job: dict) -> dict:
     """train_job on a Ray worker, into its own temporary folder; the folder's files come back
     as bytes (no shared file system needed), and the worker builds its own expert data."""
@@ -181,6 +187,10 @@ def build_data(path: Path, extra, seed: int) -> None:
 
 
 def report(rec: dict, out_folder: str) -> int:
+    if rec["returncode"] is None:
+        print(f"{rec['name']} seed {rec['seed']}: not trained (--evaluate-only) -> {out_folder}",
+              flush=True)
+        return 0
     status = "ok" if rec["returncode"] == 0 else "FAILED"
     print(f"{rec['name']} seed {rec['seed']}: {status} {rec['seconds']:.0f}s -> {out_folder}",
           flush=True)
@@ -263,7 +273,8 @@ def run_local(args, todo, gains: str):
         done_cell(cell, key, summary)
 
     def train(i, job):
-        rec = (args.resume and finished_training(job)) or train_job(job, str(data[job["seed"]]))
+        rec = (args.resume and finished_training(job)) or (
+            untrained(job) if args.evaluate_only else train_job(job, str(data[job["seed"]])))
         with lock:
             recs[i] = rec
         if args.evaluate and rec["returncode"] == 0:
@@ -468,6 +479,9 @@ def parse(argv):
     ap.add_argument("--resume", action="store_true",
                     help="keep every training already in its output folder with the same recipe "
                          "(e.g. evaluate a finished study: --resume --evaluate); local only")
+    ap.add_argument("--evaluate-only", action="store_true",
+                    help="train nothing: evaluate the trainings already finished in OUT (a "
+                         "partial study's cells.json and tables); implies --resume --evaluate")
     ap.add_argument("--estimate", action="store_true",
                     help="measure each model's CPU s per batch, count the recipe's batches and "
                          "print the study's training cost; trains nothing")
@@ -482,6 +496,8 @@ def parse(argv):
             ap.error(f"--{flag}: expected >= 1, got {getattr(args, flag)}")
     if args.seeds is not None and args.seeds < 1:
         ap.error(f"--seeds: expected >= 1, got {args.seeds}")
+    if args.evaluate_only:
+        args.resume = args.evaluate = True
     if args.resume and args.ray:
         ap.error("--resume: local executor only (a Ray study's folders live on its workers)")
     if "--expert-gains" in args.extra:
