@@ -171,10 +171,10 @@ def test_the_fused_expert_leaves_torch_single_threaded():
     torch test ran 10-60x slower on the loaded 2-core machine (tests/conftest.py)."""
     from crazyflock.control.expert import expert_rollout
 
-    threads = torch.get_num_threads()
+    assert torch.get_num_threads() == 1, "an earlier test left torch's threads changed"
     s = training_scenario(6, steps=20)
     expert_rollout(s, World(s, 2, 0).p, np.zeros((2, 6, 2)))
-    assert torch.get_num_threads() == threads == 1
+    assert torch.get_num_threads() == 1, "numba's prange kernel changed torch's threads"
 
 
 def _load_tool(name):
