@@ -168,6 +168,11 @@ def test_evaluate_only_reports_a_partial_study_and_trains_nothing(local_study, t
                         str(out)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "| stgnn_l1 | 1 | " in r.stdout and r.stdout.count("| 0 | 1 |") == 1   # 1 not trained
+    (out / "cells" / "saber_n20.json").unlink()   # --report-only: what is there, nothing new
+    assert train_all.main(["--out", str(out), "--data", str(tmp_path / "expert_{seed}.npz"),
+                           "--report-only", *TINY, *TINY_TRAIN]) == 0
+    assert set(_cells(out)[1]) == {("expert", None, 20), ("stgnn_l1", 0, 20)}
+    assert not (out / "cells" / "saber_n20.json").exists()
 
 
 def test_fit_batches_counts_the_recipe_by_hand():

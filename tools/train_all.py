@@ -267,6 +267,8 @@ def run_local(args, todo, gains: str):
     def evaluate(cell, folder):
         key = cell_key(cell, args, gains, folder)
         summary = args.resume and cached_cell(args.out, cell, key)
+        if not summary and args.report_only:
+            return                      # --report-only: a cell not yet evaluated stays out
         if not summary:
             summary = pool.submit(evaluate_cell, folder or cell[0], cell[3], args.trials,
                                   args.eval_seed, args.eval_steps, gains).result()
@@ -482,6 +484,9 @@ def parse(argv):
     ap.add_argument("--evaluate-only", action="store_true",
                     help="train nothing: evaluate the trainings already finished in OUT (a "
                          "partial study's cells.json and tables); implies --resume --evaluate")
+    ap.add_argument("--report-only", action="store_true",
+                    help="train and evaluate nothing: write OUT/cells.json from the trainings and "
+                         "cells already in OUT (a running or stopped study's progress so far)")
     ap.add_argument("--estimate", action="store_true",
                     help="measure each model's CPU s per batch, count the recipe's batches and "
                          "print the study's training cost; trains nothing")
@@ -496,8 +501,8 @@ def parse(argv):
             ap.error(f"--{flag}: expected >= 1, got {getattr(args, flag)}")
     if args.seeds is not None and args.seeds < 1:
         ap.error(f"--seeds: expected >= 1, got {args.seeds}")
-    if args.evaluate_only:
-        args.resume = args.evaluate = True
+    if args.evaluate_only or args.report_only:
+        args.resume = args.evaluate = args.evaluate_only = True
     if args.resume and args.ray:
         ap.error("--resume: local executor only (a Ray study's folders live on its workers)")
     if "--expert-gains" in args.extra:
