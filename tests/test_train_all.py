@@ -168,6 +168,7 @@ def test_evaluate_only_reports_a_partial_study_and_trains_nothing(local_study, t
                         str(out)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "| stgnn_l1 | 1 | " in r.stdout and r.stdout.count("| 0 | 1 |") == 1   # 1 not trained
+    assert "| STGNN L=1 | 1 of 2 | " in r.stdout            # the cell says the seed it lacks
     (out / "cells" / "saber_n20.json").unlink()   # --report-only: what is there, nothing new
     assert train_all.main(["--out", str(out), "--data", str(tmp_path / "expert_{seed}.npz"),
                            "--report-only", *TINY, *TINY_TRAIN]) == 0

@@ -182,8 +182,9 @@ def less(a, b) -> str:
     return "holds on the means, within the seed spread" if a[0] < b[0] else "does NOT hold"
 
 
-def study_claims(res, sizes) -> list[str]:
-    """The paper's three claims from the study's numbers, each with the seed spread."""
+def study_claims(res, sizes, seeds: int = 1) -> list[str]:
+    """The paper's three claims from the study's numbers, each with the seed spread (and
+    "k of `seeds` seeds" where a partial study has fewer)."""
     out = []
     c = {n: res[("stgnn_l3", n)]["C"] for n in sizes if n <= 50 and ("stgnn_l3", n) in res}
     every = all(v[0] == 1.0 and v[1] == 0.0 for v in c.values())
@@ -191,16 +192,15 @@ def study_claims(res, sizes) -> list[str]:
     holds = ("holds" if not absent else "holds at the sizes evaluated (N = "
              + ", ".join(map(str, absent)) + " not in the study)")
     out.append("- STGNN L=3 C = 1.00 at N = 20..50 (every seed): "
-               + (", ".join(f"N={n}: {_pm(v, 2)}" for n, v in c.items())
+               + (", ".join(f"N={n}: {_pm(v, 2, seeds)}" for n, v in c.items())
                   + (f" -- {holds}." if every else " -- does NOT hold.") if c
                   else "not computable (no STGNN L=3 cells)."))
     mae = {m: res.get((m, 20), {}).get("MAE", (None, None, 0)) for m in MODELS}
-    k = {m: res.get((m, 20), {}).get("seeds") for m in MODELS}
     falls = [less(mae["stgnn_l3"], mae["stgnn_l2"]), less(mae["stgnn_l2"], mae["stgnn_l1"])]
     verdict = ("holds" if falls == ["holds", "holds"] else "not computable"
                if "not computable" in falls else "does NOT hold" if "does NOT hold" in falls
                else "holds on the means, within the seed spread")
-    pm = {m: _pm(mae[m], 3, k[m]) for m in MODELS}
+    pm = {m: _pm(mae[m], 3, seeds) for m in MODELS}
     out.append(f"- MAE at N = 20 falls as L grows (L1 {pm['stgnn_l1']}, L2 {pm['stgnn_l2']}, "
                f"L3 {pm['stgnn_l3']}): {verdict}.")
     for other in ("stgnn_l1", "dgnn_l3", "tgnn_l3"):
@@ -210,6 +210,7 @@ def study_claims(res, sizes) -> list[str]:
 
 
 def study_doc(doc, res, source: str) -> str:
+    K = doc["seeds"] or 1       # the study's training seeds per model (a partial one has fewer)
     sizes = sorted({n for _, n in res})
     names = ["expert", "saber"] + [m for m in MODELS if any(k[0] == m for k in res)]
     lines = [f"# Multi-seed study: {source}/cells.json", "",
@@ -231,14 +232,16 @@ def study_doc(doc, res, source: str) -> str:
             r = res.get((name, n))
             if r is None:
                 continue
-            k = r["seeds"]
-            lines.append(f"| {LABELS.get(name, name)} | {k} | {_pm(r['C'], 2, k)} | "
+            want = 1 if name in ("expert", "saber") else K   # baselines: no training seed
+            k = r["seeds"]                                   # the seeds evaluated so far
+            seen = str(k) if k == want else f"{k} of {want}"
+            lines.append(f"| {LABELS.get(name, name)} | {seen} | {_pm(r['C'], 2, k)} | "
                          f"{_pm(r['MAE'], 3, k)} | {_pm(r['V'], 3, k)} | {_pm(r['tau'], 3, k)} | "
                          f"{_pm(r['Dmin'], 3, k)} |")
         lines.append("")
     lines += ["## The paper's claims, tested with the seed spread", "",
               "\"holds\": true beyond one std of each side; \"on the means\": true of the means "
-              "but the seed spreads overlap.", ""] + study_claims(res, sizes)
+              "but the seed spreads overlap.", ""] + study_claims(res, sizes, K)
     secs = {}
     for t in doc["trainings"]:   # returncode None: not trained yet (train_all --evaluate-only)
         secs.setdefault(t["name"], []).append(t["seconds"] if t["returncode"] is not None else None)
