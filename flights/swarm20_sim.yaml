@@ -40,7 +40,7 @@ model: ../models/stgnn_l3.onnx
 # velocity -- about the mock Crazyflie's delay from a state to acting on the answer (40 ms attitude
 # lag + setpoint transport). The policy's close-range avoidance was learned on a world that
 # answers at once; without it, pairs came within 0.14-0.16 m of each other (limit 0.15) and the
-# station landed everyone in about half of the real-time runs (docs/flying.md).
+# station landed everyone in about half of the real-time runs (docs/notes/station-experiments.md).
 control: {rate_hz: 100, setpoint: velocity, viz_hz: 10, predict_s: 0.06}
 comm: {range: 1.0, loss: 0.0, latency_ticks: 0}
 frame: {offset: [0.0, 0.0], scale: 1.0}
