@@ -76,17 +76,12 @@ def observe(p, v, p_r, v_r, obstacles, rc: float = 1.0, adj=None, backend: str =
 
 
 def _observe_numba(p, v, p_r, v_r, obstacles, rc, adj):
-    kernel_array = _W.kernel_array
     if p.ndim != 3:
         raise ValueError(f"backend 'numba' takes (N, 2) or (B, N, 2) arrays, got shape {p.shape}")
     B, N, _ = p.shape
-    p = kernel_array(p)
-    v = kernel_array(v, p.shape)
-    pr = kernel_array(p_r, (B, 2))
-    vr = kernel_array(v_r, (B, 2))
-    obs = kernel_array(np.asarray(obstacles, dtype=np.float64).reshape(-1, 3))
+    p, v, pr, vr, obs = _W.batch_arrays(p, v, p_r, v_r, obstacles)
     use_adj = adj is not None
-    a = (kernel_array(adj, (B, N, N), np.bool_)
+    a = (_W.kernel_array(adj, (B, N, N), np.bool_)
          if use_adj else np.zeros((0, 0, 0), dtype=np.bool_))
     out = np.empty((B, N, OBS_DIM))
     _W.observe_kernel(p, v, pr, vr, obs, float(rc), a, use_adj, out)
