@@ -369,7 +369,7 @@ def fit_batches(t) -> dict[int, int]:
     import math
 
     from crazyflock.commands.train import sizes
-    from crazyflock.learn.dagger import share
+    from crazyflock.learn.dagger import iteration_share, share
     from crazyflock.learn.train import FitConfig
     from crazyflock.world.scenario import default_steps
 
@@ -377,7 +377,7 @@ def fit_batches(t) -> dict[int, int]:
     ns = sizes(t)
     episodes = [share(t.expert_episodes, len(ns))]
     for k in range(1, t.iterations + 1):
-        new = share(t.episodes_per_iter, len(ns), first=k - 1)
+        new = iteration_share(t.episodes_per_iter, len(ns), k)
         episodes.append([a + b for a, b in zip(episodes[-1], new)])
 
     def per_epoch(n, e):

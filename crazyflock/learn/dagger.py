@@ -68,6 +68,12 @@ def share(total: int, parts: int, first: int = 0) -> list[int]:
     return [base + int((i - first) % parts < extra) for i in range(parts)]
 
 
+def iteration_share(episodes_per_iter: int, sizes: int, k: int) -> list[int]:
+    """DAgger iteration k's episodes per swarm size: shared evenly, the remainder rotating
+    with k (the rule `dagger_episodes` flies and `tools/train_all.py --estimate` counts)."""
+    return share(episodes_per_iter, sizes, first=k - 1)
+
+
 def expert_dataset(scenario, episodes: int, seed: int, cache: Path | None = None,
                    log=print, kick: float = 0.0, gains: ExpertGains = ExpertGains()):
     """Expert rollouts of one scenario (a Dataset), or of a list of scenarios, one per swarm
@@ -103,8 +109,8 @@ def dagger_episodes(cfg: "DaggerConfig", scenarios, ctrl, k: int, beta: float,
     """Iteration k's mixture episodes, `cfg.episodes_per_iter` shared over the sizes (the
     remainder rotating with k), labelled by the expert, tagged source k."""
     parts = []
-    for i, (s, count) in enumerate(zip(scenarios, share(cfg.episodes_per_iter, len(scenarios),
-                                                        first=k - 1))):
+    for i, (s, count) in enumerate(zip(scenarios, iteration_share(cfg.episodes_per_iter,
+                                                                  len(scenarios), k))):
         if count:
             part = collect(s, count, seed=20_000 + 100 * cfg.seed + k + PART_SEED * i,
                            policy=ctrl, beta=beta, gains=gains)
