@@ -1,6 +1,7 @@
 #!/usr/bin/env python
 """Train the five models (STGNN L=1/2/3, DGNN L=3, TGNN L=3), optionally for several seeds and
-with their evaluation cells: the study behind docs/results.md, locally or on Ray.
+with their evaluation cells: the study behind docs/results.md
+(tools/reproduce_tables.py --study), locally or on Ray.
 
     .venv/bin/python tools/train_all.py --out models            # the shipped five, 2 at a time
     .venv/bin/python tools/train_all.py --out models --jobs 1   # one after the other
