@@ -236,89 +236,105 @@ def cached_cell(out: str, cell, key: dict) -> dict | None:
 
 
 def run_local(args, todo, gains: str):
-    """Trainings (each a subprocess) and cells (spawned processes), `--jobs` at a time; a model's
-    cells start as soon as it is trained (before trainings still waiting) and every cell is
-    written to OUT/cells/ and OUT/cells.json when it is done, so a study stopped half-way keeps
-    what it evaluated and `--resume` reuses it."""
-    import queue
-    import threading
+    """Trainings (each a subprocess) and cells (spawned processes), `--jobs` at a time: see
+    LocalStudy."""
+    return LocalStudy(args, todo, gains).run()
 
-    data = {}
-    for s in sorted({j["seed"] for j in todo}):
-        data[s] = (Path(args.data.format(seed=s)) if args.data else
-                   ROOT / "data" / f"expert_{gains}_seed{s}.npz")
-        build_data(data[s], args.extra, s)
-    work = queue.PriorityQueue()    # (priority, order, task): cells 0 before trainings 1
-    order = iter(range(10**9))
-    lock = threading.Lock()
-    recs, results = {}, {}
-    # spawn: a forked child of a process whose numba / torch threads already run can die
-    pool = ProcessPoolExecutor(max_workers=max(args.jobs, 1),
-                               mp_context=multiprocessing.get_context("spawn"))
 
-    def done_cell(cell, key, summary):
-        with lock:
-            results[cell] = summary
-            path = cell_file(args.out, cell)
+class LocalStudy:
+    """A priority work queue run by `--jobs` threads: a model's cells start as soon as it is
+    trained (cells go before the trainings still waiting), and every cell is written to OUT/cells/
+    and OUT/cells.json when it is done, so a study stopped half-way keeps what it evaluated and
+    `--resume` reuses it."""
+
+    CELL, TRAINING, STOP = 0, 1, 2          # queue priorities
+
+    def __init__(self, args, todo, gains: str):
+        import queue
+        import threading
+
+        self.args, self.todo, self.gains = args, todo, gains
+        self.data = {}
+        for s in sorted({j["seed"] for j in todo}):
+            self.data[s] = (Path(args.data.format(seed=s)) if args.data else
+                            ROOT / "data" / f"expert_{gains}_seed{s}.npz")
+            build_data(self.data[s], args.extra, s)
+        self.work = queue.PriorityQueue()   # (priority, order, task)
+        self.order = iter(range(10**9))
+        self.lock = threading.Lock()
+        self.recs, self.results, self.errors = {}, {}, []
+        self.threads = [threading.Thread(target=self._worker, daemon=True)
+                        for _ in range(max(args.jobs, 1))]
+        # spawn: a forked child of a process whose numba / torch threads already run can die
+        self.pool = ProcessPoolExecutor(max_workers=max(args.jobs, 1),
+                                        mp_context=multiprocessing.get_context("spawn"))
+
+    def _put(self, priority: int, task) -> None:
+        self.work.put((priority, next(self.order), task))
+
+    def _done_cell(self, cell, key, summary) -> None:
+        a = self.args
+        with self.lock:
+            self.results[cell] = summary
+            path = cell_file(a.out, cell)
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(json.dumps(dict(key=key, summary=summary), indent=1))
-            write_cells(Path(args.out) / "cells.json", args,
-                        [recs[i] for i in sorted(recs)], results, gains, quiet=True)
+            write_cells(Path(a.out) / "cells.json", a, [self.recs[i] for i in sorted(self.recs)],
+                        self.results, self.gains, quiet=True)
 
-    def evaluate(cell, folder):
-        key = cell_key(cell, args, gains, folder)
-        summary = args.resume and cached_cell(args.out, cell, key)
-        if not summary and args.report_only:
-            return                      # --report-only: a cell not yet evaluated stays out
+    def _evaluate(self, cell, folder) -> None:
+        a = self.args
+        key = cell_key(cell, a, self.gains, folder)
+        summary = a.resume and cached_cell(a.out, cell, key)
+        if not summary and a.report_only:
+            return                          # --report-only: a cell not yet evaluated stays out
         if not summary:
-            summary = pool.submit(evaluate_cell, folder or cell[0], cell[3], args.trials,
-                                  args.eval_seed, args.eval_steps, gains).result()
-        done_cell(cell, key, summary)
+            summary = self.pool.submit(evaluate_cell, folder or cell[0], cell[3], a.trials,
+                                       a.eval_seed, a.eval_steps, self.gains).result()
+        self._done_cell(cell, key, summary)
 
-    def train(i, job):
-        rec = (args.resume and finished_training(job)) or (
-            untrained(job) if args.evaluate_only else train_job(job, str(data[job["seed"]])))
-        with lock:
-            recs[i] = rec
-        if args.evaluate and rec["returncode"] == 0:
-            for cell in cells_of(args, [job]):
+    def _train(self, i, job) -> None:
+        a = self.args
+        rec = (a.resume and finished_training(job)) or (
+            untrained(job) if a.evaluate_only else train_job(job, str(self.data[job["seed"]])))
+        with self.lock:
+            self.recs[i] = rec
+        if a.evaluate and rec["returncode"] == 0:
+            for cell in cells_of(a, [job]):
                 if cell[2] is not None:
-                    work.put((0, next(order), lambda c=cell: evaluate(c, job["out"])))
+                    self._put(self.CELL, lambda c=cell: self._evaluate(c, job["out"]))
 
-    for i, job in enumerate(todo):
-        work.put((1, next(order), lambda i=i, job=job: train(i, job)))
-    if args.evaluate:
-        for cell in cells_of(args, []):
-            work.put((0, next(order), lambda c=cell: evaluate(c, None)))
-
-    errors = []
-
-    def worker():
+    def _worker(self) -> None:
         while True:
-            task = work.get()[2]
+            task = self.work.get()[2]
             try:
                 if task is None:
                     return
                 task()
-            except BaseException as exc:   # the study goes on; raised once all is done
-                errors.append(exc)
+            except BaseException as exc:    # the study goes on; raised once all is done
+                self.errors.append(exc)
             finally:
-                work.task_done()
+                self.work.task_done()
 
-    threads = [threading.Thread(target=worker, daemon=True) for _ in range(max(args.jobs, 1))]
-    for t in threads:
-        t.start()
-    try:
-        work.join()
-    finally:
-        for _ in threads:
-            work.put((2, next(order), None))
-        pool.shutdown(cancel_futures=True)
-    if errors:
-        raise errors[0]
-    recs = [recs[i] for i in range(len(todo))]
-    codes = [report(r, j["out"]) for r, j in zip(recs, todo)]
-    return codes, recs, results
+    def run(self):
+        for i, job in enumerate(self.todo):
+            self._put(self.TRAINING, lambda i=i, job=job: self._train(i, job))
+        if self.args.evaluate:
+            for cell in cells_of(self.args, []):
+                self._put(self.CELL, lambda c=cell: self._evaluate(c, None))
+        for t in self.threads:
+            t.start()
+        try:
+            self.work.join()
+        finally:
+            for _ in self.threads:
+                self._put(self.STOP, None)
+            self.pool.shutdown(cancel_futures=True)
+        if self.errors:
+            raise self.errors[0]
+        recs = [self.recs[i] for i in range(len(self.todo))]
+        codes = [report(r, j["out"]) for r, j in zip(recs, self.todo)]
+        return codes, recs, self.results
 
 
 def run_ray(args, todo, gains: str):
