@@ -7,6 +7,7 @@ import math
 import struct
 import threading
 import time
+from contextlib import contextmanager
 
 import cflib.crtp
 import pytest
@@ -35,6 +36,53 @@ def radio():
     r = MockRadio(seed=1)
     yield r
     r.close()
+
+
+@pytest.fixture
+def sim():
+    """A lockstep radio: firmware time advances only in run(), so a test of what the firmware
+    does (watchdog, commanders, estimator, faults) sees it to the tick however loaded the machine."""
+    r = MockRadio(seed=1, lockstep=True)
+    yield r
+    r.close()
+
+
+def run(r: MockRadio, seconds: float, send=None) -> None:
+    """Lockstep: `seconds` of firmware time, tick by tick; send() before each tick (a 100 Hz
+    setpoint stream in simulated time); each tick's packets handled by cflib before the next."""
+    for _ in range(round(seconds / r.tick_s)):
+        if send is not None:
+            send()
+        r.step()
+        r.wait_quiet()
+
+
+@contextmanager
+def ticking(r: MockRadio, wall_per_tick: float = 0.001):
+    """Lockstep, for cflib code that waits on its own (reset_estimator's SyncLogger, a log block
+    being set up): a thread steps the firmware meanwhile, at most one tick per `wall_per_tick`
+    of wall time (10x real time), each tick's packets handled by cflib before the next."""
+    stop = threading.Event()
+
+    def loop():
+        while not stop.is_set():
+            r.step()
+            r.wait_quiet()
+            time.sleep(wall_per_tick)
+    th = threading.Thread(target=loop, name="ticking", daemon=True)
+    th.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        th.join()
+
+
+def fresh(cf):
+    """cf.supervisor, read afresh: cflib answers from its last state bitfield for 0.1 s of wall
+    time, and a lockstep test can run seconds of firmware time in less."""
+    time.sleep(0.11)
+    return cf.supervisor
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +146,12 @@ def takeoff_by_velocity(cf, z=0.4):
     stream(cf, 0.3, lambda c: c.commander.send_velocity_world_setpoint(0, 0, 0, 0))
 
 
+def takeoff_by_velocity_sim(r, cf, z=0.4):
+    """takeoff_by_velocity in lockstep (see run)."""
+    run(r, z / 0.5 + 0.5, lambda: cf.commander.send_velocity_world_setpoint(0, 0, 0.5, 0))
+    run(r, 0.3, lambda: cf.commander.send_velocity_world_setpoint(0, 0, 0, 0))
+
+
 # --------------------------------------------------------------------------- connect
 def test_connect_downloads_tocs_then_hits_cache(radio, tmp_path):
     (u,) = start(radio)
@@ -153,9 +207,11 @@ def test_unknown_uri_is_not_served(radio):
 
 
 # ------------------------------------------------------------------------------- log
-def test_synclogger_streams_state_estimate_at_10ms(radio):
-    (u,) = start(radio)
-    with SyncCrazyflie(u) as scf:
+def test_synclogger_streams_state_estimate_at_10ms(sim):
+    """In lockstep (firmware time ticked by a thread): the period the firmware stamps, which a
+    starved wall-clock simulation thread stretches."""
+    (u,) = start(sim)
+    with SyncCrazyflie(u) as scf, ticking(sim):
         names = [f"stateEstimate.{a}" for a in ("x", "y", "z", "vx", "vy", "vz")]
         rows = log_block(scf, names, 10, count=60)
     stamps = [ts for ts, _ in rows]
@@ -215,53 +271,55 @@ def test_param_set_get_roundtrip_and_access(radio):
         assert float(scf.cf.param.get_value("posCtlPid.xVelMax")) == pytest.approx(0.7)
 
 
-def test_reset_estimator_returns_and_variance_settles(radio):
-    (u,) = start(radio)
-    with SyncCrazyflie(u) as scf:
-        t0 = time.monotonic()
+def test_reset_estimator_returns_and_variance_settles(sim):
+    """cflib's reset_estimator waits for ten 500 ms variance samples within its threshold: in
+    lockstep (firmware time ticked by a thread, faster than real time), within 12 s of it."""
+    (u,) = start(sim)
+    with SyncCrazyflie(u) as scf, ticking(sim):
+        t0 = sim.now()
         reset_estimator(scf)
-        assert time.monotonic() - t0 < 12.0
+        assert sim.now() - t0 < 12.0
         rows = log_block(scf, ["kalman.varPX", "kalman.varPY", "kalman.varPZ"], 100, count=3)
         assert all(v < 1e-3 for v in rows[-1][1].values())
 
 
 # ------------------------------------------------------------------- arming / flight
-def test_arming_and_supervisor_bits(radio):
-    (u,) = start(radio)
+def test_arming_and_supervisor_bits(sim):
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         sup = scf.cf.supervisor
         assert not sup.is_armed and sup.can_be_armed and not sup.is_locked
         arm(scf.cf)
-        assert sup.can_fly and not sup.is_flying
+        assert fresh(scf.cf).can_fly and not sup.is_flying
         # unarmed drones do not take off: disarm, command a climb, stay on the ground
         sup.send_arming_request(False)
-        time.sleep(0.15)
-        assert not sup.is_armed
-        stream(scf.cf, 0.5, lambda c: c.commander.send_velocity_world_setpoint(0, 0, 0.5, 0))
-        assert radio.true_state(u)["pos"][2] == 0.0
+        run(sim, 0.15)
+        assert not fresh(scf.cf).is_armed
+        run(sim, 0.5, lambda: scf.cf.commander.send_velocity_world_setpoint(0, 0, 0.5, 0))
+        assert sim.true_state(u)["pos"][2] == 0.0
 
 
-def test_hl_takeoff_go_to_land(radio):
-    (u,) = start(radio)
+def test_hl_takeoff_go_to_land(sim):
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         cf = scf.cf
         arm(cf)
         hl = cf.high_level_commander
         hl.takeoff(0.5, 1.0)
-        time.sleep(1.4)
-        s = radio.true_state(u)
+        run(sim, 1.4)
+        s = sim.true_state(u)
         assert s["flying"] and s["pos"][2] == pytest.approx(0.5, abs=0.05)
-        assert cf.supervisor.hl_control_active
+        assert fresh(cf).hl_control_active
         hl.go_to(0.8, -0.3, 0.6, 0.0, 1.2)
-        time.sleep(1.6)
-        x, y, z = radio.true_state(u)["pos"]
+        run(sim, 1.6)
+        x, y, z = sim.true_state(u)["pos"]
         assert (x, y, z) == pytest.approx((0.8, -0.3, 0.6), abs=0.06)
         hl.go_to(-0.3, 0.0, 0.0, 0.0, 0.8, relative=True)
-        time.sleep(1.1)
-        assert radio.true_state(u)["pos"][0] == pytest.approx(0.5, abs=0.06)
+        run(sim, 1.1)
+        assert sim.true_state(u)["pos"][0] == pytest.approx(0.5, abs=0.06)
         hl.land(0.0, 1.0)
-        time.sleep(1.5)
-        s = radio.true_state(u)
+        run(sim, 1.5)
+        s = sim.true_state(u)
         assert s["pos"][2] < 0.02 and not s["flying"] and not s["motors_on"]
         assert s["pos"][:2] == pytest.approx((0.5, -0.3), abs=0.08)
         assert not s["crashed"] and not s["locked"]
@@ -319,93 +377,97 @@ def test_velocity_world_setpoints_at_100hz():
         r.close()
 
 
-def test_watchdog_levels_then_stops_and_locks(radio):
-    (u,) = start(radio)
+def test_watchdog_levels_then_stops_and_locks(sim):
+    """In lockstep: the watchdog's levels at 0.3 / 1.2 / 2.4 s of firmware time without a
+    setpoint, however long the machine takes to get there."""
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         cf = scf.cf
         arm(cf)
-        takeoff_by_velocity(cf, 0.5)
-        stream(cf, 0.6, lambda c: c.commander.send_velocity_world_setpoint(0.4, 0, 0, 0))
+        takeoff_by_velocity_sim(sim, cf, 0.5)
+        run(sim, 0.6, lambda: cf.commander.send_velocity_world_setpoint(0.4, 0, 0, 0))
         # setpoints stop: the last one holds for 500 ms ...
-        time.sleep(0.3)
-        s = radio.true_state(u)
+        run(sim, 0.3)
+        s = sim.true_state(u)
         assert s["vel"][0] == pytest.approx(0.4, abs=0.06) and s["motors_on"]
+        v_held = s["vel"][0]
         # ... then it levels out (no more tilt: it drifts, slowing down) but keeps flying
-        time.sleep(0.9)
-        s = radio.true_state(u)
+        run(sim, 0.9)
+        s = sim.true_state(u)
         assert s["motors_on"] and s["pos"][2] > 0.3 and s["vel"][0] < 0.4
-        assert not cf.supervisor.is_locked
+        assert s["vel"][0] < v_held - 0.02       # slower than while the setpoint held
+        assert not fresh(cf).is_locked
         # after 2 s without setpoints the motors stop and it locks until reboot
-        time.sleep(1.2)
-        s = radio.true_state(u)
+        run(sim, 1.2)
+        s = sim.true_state(u)
         assert not s["motors_on"] and s["locked"]
-        time.sleep(0.4)
-        assert radio.true_state(u)["pos"][2] == 0.0
-        assert cf.supervisor.is_locked and not cf.supervisor.can_fly
+        run(sim, 0.4)
+        assert sim.true_state(u)["pos"][2] == 0.0
+        assert fresh(cf).is_locked and not cf.supervisor.can_fly
         cf.supervisor.send_arming_request(True)
-        time.sleep(0.15)
-        assert not cf.supervisor.is_armed
-    radio.reboot(u)
-    assert not radio.true_state(u)["locked"]
+        run(sim, 0.15)
+        assert not fresh(cf).is_armed
+    sim.reboot(u)
+    assert not sim.true_state(u)["locked"]
 
 
-def test_hl_commander_resting_drone_has_no_watchdog(radio):
-    (u,) = start(radio)
+def test_hl_commander_resting_drone_has_no_watchdog(sim):
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         arm(scf.cf)
         scf.cf.high_level_commander.takeoff(0.3, 0.5)
-        time.sleep(2.7)                       # no low-level setpoints at all: HL keeps it up
-        s = radio.true_state(u)
+        run(sim, 2.7)                         # no low-level setpoints at all: HL keeps it up
+        s = sim.true_state(u)
         assert s["motors_on"] and not s["locked"] and s["pos"][2] == pytest.approx(0.3, abs=0.05)
         scf.cf.high_level_commander.stop()
-        time.sleep(0.1)
-        assert not radio.true_state(u)["motors_on"]
+        run(sim, 0.1)
+        assert not sim.true_state(u)["motors_on"]
 
 
-def test_low_level_setpoints_override_hl_until_notify_stop(radio):
-    (u,) = start(radio)
+def test_low_level_setpoints_override_hl_until_notify_stop(sim):
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         cf = scf.cf
         arm(cf)
-        takeoff_by_velocity(cf, 0.4)
-        z0 = radio.true_state(u)["pos"][2]
+        takeoff_by_velocity_sim(sim, cf, 0.4)
+        z0 = sim.true_state(u)["pos"][2]
         cf.high_level_commander.go_to(0.0, 0.2, 1.2, 0.0, 0.5)       # ignored: low-level holds priority
-        stream(cf, 0.6, lambda c: c.commander.send_velocity_world_setpoint(0, 0, 0, 0))
-        assert radio.true_state(u)["pos"][2] == pytest.approx(z0, abs=0.05)
+        run(sim, 0.6, lambda: cf.commander.send_velocity_world_setpoint(0, 0, 0, 0))
+        assert sim.true_state(u)["pos"][2] == pytest.approx(z0, abs=0.05)
         cf.commander.send_notify_setpoint_stop()
         cf.high_level_commander.land(0.0, 0.8)
-        time.sleep(1.2)
-        s = radio.true_state(u)
+        run(sim, 1.2)
+        s = sim.true_state(u)
         assert s["pos"][2] < 0.02 and not s["motors_on"] and not s["locked"]
 
 
-def test_emergency_stop_cuts_motors_and_locks(radio):
-    (u,) = start(radio)
+def test_emergency_stop_cuts_motors_and_locks(sim):
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         cf = scf.cf
         arm(cf)
         cf.high_level_commander.takeoff(0.4, 0.6)
-        time.sleep(0.8)
-        assert radio.true_state(u)["flying"]
+        run(sim, 0.8)
+        assert sim.true_state(u)["flying"]
         cf.supervisor.send_emergency_stop()
-        time.sleep(0.5)
-        s = radio.true_state(u)
+        run(sim, 0.5)
+        s = sim.true_state(u)
         assert not s["motors_on"] and s["locked"] and s["pos"][2] == 0.0
-        assert cf.supervisor.is_locked
+        assert fresh(cf).is_locked
 
 
-def test_position_setpoints_and_close_link_stops_motors(radio):
-    (u,) = start(radio)
+def test_position_setpoints_and_close_link_stops_motors(sim):
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         cf = scf.cf
         arm(cf)
-        stream(cf, 2.0, lambda c: c.commander.send_position_setpoint(0.3, 0.5, 0.5, 90.0))
-        s = radio.true_state(u)
+        run(sim, 2.0, lambda: cf.commander.send_position_setpoint(0.3, 0.5, 0.5, 90.0))
+        s = sim.true_state(u)
         assert s["pos"] == pytest.approx((0.3, 0.5, 0.5), abs=0.06)
         assert s["yaw"] == pytest.approx(90.0, abs=5.0)
     # cflib's close_link sends a zero-thrust RPYT setpoint: a real Crazyflie drops
-    time.sleep(0.6)
-    assert not radio.true_state(u)["motors_on"]
+    run(sim, 0.6)
+    assert not sim.true_state(u)["motors_on"]
 
 
 def test_swarm_parallel_safe_with_six_drones(radio, tmp_path):
@@ -481,24 +543,37 @@ def test_fault_downlink_loss_drops_log_packets(toc_cache):
         r.close()
 
 
-@pytest.mark.parametrize("seed", range(3))          # each of 0..5 hung before the fix
-def test_heavy_loss_never_hangs_the_connect(toc_cache, seed):
+def test_heavy_loss_or_latency_never_hangs_the_connect(toc_cache):
     """cflib sends the protocol-version handshake (link service, platform) once, without a
     resend timer: a loss fault that dropped it left SyncCrazyflie waiting forever (found by
-    running the suite under CPU load). Over a Crazyradio the link layer retries it until acked;
-    the mock spares it."""
-    r = MockRadio(seed=seed)
+    running the suite under CPU load; each of seeds 0..5 hung before the fix). Over a Crazyradio
+    the link layer retries it until acked; the mock spares it. Seeds 0..2 at 60 % loss each way,
+    and a 40 ms (+ 5 ms jitter) latency link, each its own radio and drone, connect side by side:
+    each waits ~10-15 s (cflib's 0.2 s resend timers; ~170 round trips at 80 ms) on ~1 CPU s, so
+    together they take the wall time of one. The bound only tells a hang (forever, before the
+    fix) from a slow connect: 60 s, as side by side on a loaded machine one took 27 s."""
+    lossy = FaultConfig(uplink_loss=0.6, downlink_loss=0.6)
+    links = {f"loss seed {seed}": (seed, lossy) for seed in range(3)}
+    links["latency 40 ms"] = (3, FaultConfig(latency_ms=40.0, jitter_ms=5.0))
+    radios = []
     try:
-        (u,) = start(r, faults=FaultConfig(uplink_loss=0.6, downlink_loss=0.6))
-        done = threading.Event()
+        done = {name: threading.Event() for name in links}
+        for k, (seed, faults) in enumerate(links.values()):
+            radios.append(MockRadio(seed=seed))
+            radios[-1].add_drone(uri(k + 1), faults=faults)
+            radios[-1].install()
 
-        def connect():
-            with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)):
-                done.set()
-        threading.Thread(target=connect, daemon=True).start()
-        assert done.wait(30.0), f"seed {seed}: connect at 60 % loss each way still pending after 30 s"
+        def connect(k, name):
+            with SyncCrazyflie(uri(k + 1), cf=Crazyflie(rw_cache=toc_cache)):
+                done[name].set()
+        for k, name in enumerate(links):
+            threading.Thread(target=connect, args=(k, name), daemon=True).start()
+        deadline = time.monotonic() + 60.0
+        pending = [name for name in links if not done[name].wait(max(0.0, deadline - time.monotonic()))]
+        assert not pending, f"{pending}: connect still pending after 60 s"
     finally:
-        r.close()
+        for r in radios:
+            r.close()
 
 
 def test_fault_uplink_loss_seen_in_crtp_rx_rate(toc_cache):
@@ -538,8 +613,12 @@ def test_fault_uplink_loss_seen_in_crtp_rx_rate(toc_cache):
 
 
 def test_fault_latency_shows_in_cflib_ping(radio, toc_cache):
-    (u,) = start(radio, faults=FaultConfig(latency_ms=40.0, jitter_ms=5.0))
+    """The fault is set once connected (as the fault campaign sets its loss bursts): a connect
+    at 40 ms is ~170 round trips, ~14 s of waiting, and test_heavy_loss_or_latency_never_hangs_
+    the_connect makes one. Real time: cflib's ping is stamped with wall time."""
+    (u,) = start(radio)
     with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:
+        radio.drones[0].faults = FaultConfig(latency_ms=40.0, jitter_ms=5.0)
         t0 = time.monotonic()
         rows = log_block(scf, ["pm.vbat"], 10, count=5)
         assert rows
@@ -548,26 +627,24 @@ def test_fault_latency_shows_in_cflib_ping(radio, toc_cache):
         assert time.monotonic() - t0 > 0.08
 
 
-def collect(scf, names, seconds, period_ms=10):
-    """Log `names` for `seconds`; returns [(wall time since start, data)]."""
+def collect(r, scf, names, seconds, period_ms=10):
+    """Lockstep: log `names` for `seconds` of firmware time; returns [(firmware ms, data)]."""
     lc = LogConfig("c", period_ms)
     for n in names:
         lc.add_variable(n)
     rows = []
-    t0 = time.monotonic()
-    lc.data_received_cb.add_callback(lambda ts, d, c: rows.append((time.monotonic() - t0, d)))
+    lc.data_received_cb.add_callback(lambda ts, d, c: rows.append((ts, d)))
     scf.cf.log.add_config(lc)
     lc.start()
-    time.sleep(seconds)
+    run(r, seconds)
     lc.stop()
-    time.sleep(0.05)
     return rows
 
 
-def test_fault_lighthouse_dropout_freezes_estimate(radio, toc_cache):
-    (u,) = start(radio, faults=FaultConfig(lighthouse_dropout_at_s=1.2, lighthouse_dropout_s=1.0))
+def test_fault_lighthouse_dropout_freezes_estimate(sim, toc_cache):
+    (u,) = start(sim, faults=FaultConfig(lighthouse_dropout_at_s=1.2, lighthouse_dropout_s=1.0))
     with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:
-        rows = collect(scf, ["stateEstimate.x", "kalman.varPX", "lighthouse.bsReceive"], 3.0, 20)
+        rows = collect(sim, scf, ["stateEstimate.x", "kalman.varPX", "lighthouse.bsReceive"], 3.0, 20)
     rx = [d["lighthouse.bsReceive"] for _, d in rows]
     assert rx[0] > 0 and 0 in rx and rx[-1] > 0          # before, during, after the dropout
     out = [d for _, d in rows if d["lighthouse.bsReceive"] == 0]
@@ -579,26 +656,26 @@ def test_fault_lighthouse_dropout_freezes_estimate(radio, toc_cache):
     assert len({d["stateEstimate.x"] for d in after}) > 1 and after[-1]["kalman.varPX"] < 1e-3
 
 
-def test_fault_low_battery(radio, toc_cache):
-    (u,) = start(radio, faults=FaultConfig(low_battery_at_s=1.2))
+def test_fault_low_battery(sim, toc_cache):
+    (u,) = start(sim, faults=FaultConfig(low_battery_at_s=1.2))
     with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:
-        rows = collect(scf, ["pm.vbat", "pm.state", "pm.batteryLevel"], 2.0, 50)
+        rows = collect(sim, scf, ["pm.vbat", "pm.state", "pm.batteryLevel"], 2.0, 50)
     states = [d["pm.state"] for _, d in rows]
     assert states[0] == 0 and rows[0][1]["pm.vbat"] > 4.0
     assert states[-1] == 3 and rows[-1][1]["pm.vbat"] < 3.2 and rows[-1][1]["pm.batteryLevel"] < 10
 
 
-def test_battery_drains_with_flight(radio):
-    (u,) = start(radio)
-    v0 = radio.true_state(u)["battery_v"]
+def test_battery_drains_with_flight(sim):
+    (u,) = start(sim)
+    v0 = sim.true_state(u)["battery_v"]
     with SyncCrazyflie(u) as scf:
         arm(scf.cf)
         scf.cf.high_level_commander.takeoff(0.3, 0.5)
-        time.sleep(1.0)
-        flying_v = radio.true_state(u)["battery_v"]
+        run(sim, 1.0)
+        flying_v = sim.true_state(u)["battery_v"]
         scf.cf.high_level_commander.land(0.0, 0.5)
-        time.sleep(0.8)
-    rest_v = radio.true_state(u)["battery_v"]
+        run(sim, 0.8)
+    rest_v = sim.true_state(u)["battery_v"]
     assert flying_v < v0 - 0.1              # sag under load
     assert rest_v < v0                      # and a little charge is gone
 
@@ -614,62 +691,62 @@ def test_fault_config_validation():
     assert math.isinf(FaultConfig().lighthouse_dropout_s)
 
 
-def test_hover_and_full_state_setpoints(radio):
-    (u,) = start(radio)
+def test_hover_and_full_state_setpoints(sim):
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         cf = scf.cf
         arm(cf)
-        stream(cf, 1.5, lambda c: c.commander.send_position_setpoint(0.0, 0.2, 0.5, 90.0))
+        run(sim, 1.5, lambda: cf.commander.send_position_setpoint(0.0, 0.2, 0.5, 90.0))
         # hover: body-frame velocity; with yaw 90 deg, body +x is world +y
-        stream(cf, 1.2, lambda c: c.commander.send_hover_setpoint(0.3, 0.0, 0.0, 0.6))
-        s = radio.true_state(u)
+        run(sim, 1.2, lambda: cf.commander.send_hover_setpoint(0.3, 0.0, 0.0, 0.6))
+        s = sim.true_state(u)
         assert s["vel"][1] == pytest.approx(0.3, abs=0.05) and abs(s["vel"][0]) < 0.05
         assert s["pos"][2] == pytest.approx(0.6, abs=0.05)
         # full state: position + velocity feedforward (yaw from the quaternion, here 0)
-        stream(cf, 2.0, lambda c: c.commander.send_full_state_setpoint(
+        run(sim, 2.0, lambda: cf.commander.send_full_state_setpoint(
             (0.4, 0.4, 0.7), (0, 0, 0), (0, 0, 0), (0, 0, 0, 1), 0, 0, 0))
-        s = radio.true_state(u)
+        s = sim.true_state(u)
         assert s["pos"] == pytest.approx((0.4, 0.4, 0.7), abs=0.06)
         assert abs(s["yaw"]) < 10.0
         cf.commander.send_stop_setpoint()              # motors off: it drops
-        time.sleep(0.6)
-        s = radio.true_state(u)
+        run(sim, 0.6)
+        s = sim.true_state(u)
         assert not s["motors_on"] and s["pos"][2] == 0.0
 
 
-def test_disarm_in_flight_crash_and_recovery(radio):
-    (u,) = start(radio)
+def test_disarm_in_flight_crash_and_recovery(sim):
+    (u,) = start(sim)
     with SyncCrazyflie(u) as scf:
         sup = scf.cf.supervisor
         arm(scf.cf)
         scf.cf.high_level_commander.takeoff(0.9, 0.9)
-        time.sleep(1.2)
+        run(sim, 1.2)
         sup.send_arming_request(False)                 # motors stop in the air
-        time.sleep(0.7)
-        s = radio.true_state(u)
+        run(sim, 0.7)
+        s = sim.true_state(u)
         assert s["pos"][2] == 0.0 and s["crashed"]     # ~4.2 m/s impact
-        assert sup.is_crashed and not sup.can_be_armed and not sup.is_locked
+        assert fresh(scf.cf).is_crashed and not sup.can_be_armed and not sup.is_locked
         sup.send_crash_recovery_request()
-        time.sleep(0.15)
-        assert not sup.is_crashed and sup.can_be_armed
+        run(sim, 0.15)
+        assert not fresh(scf.cf).is_crashed and sup.can_be_armed
         arm(scf.cf)
 
 
-def test_emergency_stop_watchdog_and_localization_estop(radio):
-    uris = start(radio, n=2)
+def test_emergency_stop_watchdog_and_localization_estop(sim):
+    uris = start(sim, n=2)
     with SyncCrazyflie(uris[0]) as scf:
         scf.cf.supervisor.send_emergency_stop_watchdog()
-        time.sleep(0.5)
-        assert not scf.cf.supervisor.is_locked        # still within its 1 s
-        time.sleep(0.8)
-        assert scf.cf.supervisor.is_locked            # not refreshed: stopped
+        run(sim, 0.5)
+        assert not fresh(scf.cf).is_locked            # still within its 1 s
+        run(sim, 0.8)
+        assert fresh(scf.cf).is_locked                # not refreshed: stopped
     with SyncCrazyflie(uris[1]) as scf:
         pk = CRTPPacket()                              # cflib's legacy localization e-stop packet
         pk.set_header(CRTPPort.LOCALIZATION, 1)
         pk.data = struct.pack("<B", 3)
         scf.cf.send_packet(pk)
-        time.sleep(0.2)
-        assert scf.cf.supervisor.is_locked
+        run(sim, 0.2)
+        assert fresh(scf.cf).is_locked
 
 
 def test_param_set_by_name_and_estimator_reset(radio):
@@ -709,7 +786,9 @@ def test_cflib_motion_commander(radio):
     (u,) = start(radio)
     with SyncCrazyflie(u) as scf:
         arm(scf.cf)
-        with MotionCommander(scf, default_height=0.4) as mc:
+        mc = MotionCommander(scf, default_height=0.4)
+        mc.take_off(velocity=0.5)                    # (its default 0.2 m/s: 2 s up, 2 s down)
+        try:
             mc.forward(0.5, velocity=0.5)
             x = radio.true_state(u)["pos"][0]
             assert 0.3 < x < 0.6                     # velocity-loop lag: a little short, as real
@@ -718,6 +797,8 @@ def test_cflib_motion_commander(radio):
             # wall-clock simulation lost up to ~20 deg of it (69, 83 deg seen); the exact yaw-rate
             # integration is checked in lockstep in test_velocity_world_setpoints_at_100hz
             assert 60.0 < radio.true_state(u)["yaw"] < 100.0
+        finally:
+            mc.land(velocity=0.5)
         time.sleep(0.5)
         assert not radio.true_state(u)["flying"]
 
