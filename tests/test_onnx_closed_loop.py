@@ -5,7 +5,8 @@ Per tick the two paths agree to ~1e-5 in u (tests/test_export.py). In closed loo
 each path its own states back, and the flock is chaotic: a 1e-10 m difference after one tick grows
 roughly tenfold every 50-100 ticks. The same happens between two ONNX runs that differ only in
 batching (one call for all drones vs one call per drone), so this is float32 arithmetic, not a
-deployment difference. `pytest -s` prints the growth table.
+deployment difference. `pytest -s` prints the growth table (over the first 300 ticks: both pairs
+have parted over 1e4-fold from tick 10 by then: all the test needs).
 
 With the same weights in float64 on both sides (`crazyflock export --precision float64`,
 `crazyflock sim --precision float64`), the first tick differs by ~1e-16 m instead of ~1e-10 m:
@@ -31,6 +32,7 @@ from crazyflock.world.scenario import training_scenario  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 FOLDER, ONNX = ROOT / "models" / "stgnn_l3", ROOT / "models" / "stgnn_l3.onnx"
 TICKS = (1, 10, 50, 100, 200, 300, 600, 900, 1200)
+CHAOS_TICKS = TICKS[:6]   # float32 paths: parted > 1e4-fold from tick 10 by tick 300 (~1e-3 m)
 
 
 def _need_shipped():
@@ -54,7 +56,7 @@ def test_closed_loop_divergence_is_float_chaos():
     _need_shipped()
     from crazyflock.learn.controller import TorchController
 
-    s = training_scenario(20, steps=max(TICKS))
+    s = training_scenario(20, steps=max(CHAOS_TICKS))
     runs = {name: run_trials(s, ctrl, 2, seed=0, record=True, progress=False) for name, ctrl in (
         ("torch", TorchController(FOLDER, backend="torch")), ("onnx", OnnxController(ONNX)),
         ("onnx-per-drone", _PerDrone(ONNX)))}
@@ -62,13 +64,13 @@ def test_closed_loop_divergence_is_float_chaos():
            for pair in (("torch", "onnx"), ("onnx", "onnx-per-drone"))}
     print("\nmax |p_a - p_b| (m) over 2 episodes x 20 drones, after t ticks")
     print("t      " + "  ".join(f"{a} vs {b}" for a, b in gap))
-    for t in TICKS:
+    for t in CHAOS_TICKS:
         print(f"{t:<6} " + "  ".join(f"{g[t]:>{len(a) + len(b) + 4}.2e}" for (a, b), g in gap.items()))
     for g in gap.values():
         assert g[1] < 1e-8                       # one tick: rounding only
         assert g[100] < 1e-3                     # still the same flight after 1 s
     # both pairs part at a similar pace: batching alone is enough to do it
-    assert gap[("onnx", "onnx-per-drone")][max(TICKS)] > 100 * gap[("onnx", "onnx-per-drone")][10]
+    assert gap[("onnx", "onnx-per-drone")][max(CHAOS_TICKS)] > 100 * gap[("onnx", "onnx-per-drone")][10]
 
 
 @pytest.mark.slow
