@@ -5,10 +5,11 @@ repulsion, damping, pull to the leader), so these tests need no trained model; i
 the same PolicyRunner as the shipped STGNN. Most flights run with --lockstep (simulated clock:
 faster than real time, no timing flakes), most of those through crazyflock.cli.main in this
 process (fly_here: no interpreter start per flight; the same-seed flights stay separate
-processes, as an operator would run them); a few stay in real time to keep exercising real timing
-and real signals: the completed flight (module fixture: completion, the log, the .rrd), SIGINT
-mid-flight and before takeoff, and the second SIGINT. tests/test_fault_campaign.py has the
-seeded fault scenarios.
+processes, as an operator would run them); two stay in real time to keep exercising real timing:
+the completed flight (module fixture: completion, the log, the .rrd) and the SIGTERM before
+takeoff. The signal tests send real signals to real processes; mid-flight and the second SIGINT
+fly in lockstep, each signal sent on what the flight printed or wrote, not after a wall-clock
+wait. tests/test_fault_campaign.py has the seeded fault scenarios.
 """
 
 from __future__ import annotations
@@ -223,11 +224,15 @@ def test_dry_run_rrd_holds_the_flight(completed):
 
 
 def test_sigint_mid_flight_lands_everyone(tmp_mod, model, cache):
-    path = test_flight(tmp_mod, model, name="sigint")
+    """A real SIGINT to a real process, in lockstep: the leader is slow (a ~16 s flock phase, cut
+    short by the signal, so it costs nothing), and the signal goes once the flock rows are on disk,
+    so neither a loaded machine nor a fast one can move it out of the flock phase."""
+    path = test_flight(tmp_mod, model, name="sigint", leader={"speed": 0.2})
     log = tmp_mod / "log_sigint"
     p = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
-                          "--no-rerun-save", "--log-dir", str(log)], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=env(cache), cwd=ROOT)
+                          "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(cache),
+                         cwd=ROOT)
     out = []
     deadline = time.monotonic() + 120
     for line in p.stdout:
@@ -235,9 +240,10 @@ def test_sigint_mid_flight_lands_everyone(tmp_mod, model, cache):
         if "flocking behind the leader" in line:
             break
         assert time.monotonic() < deadline, "".join(out)
-    time.sleep(1.5)
-    # written as it goes: rows of the flight under way are already on disk (flushed each second)
-    assert any(row["phase"] == "flock" for row in rows(log))
+    # written as it goes: rows of the flight under way reach the disk (flushed each second)
+    while not any(row["phase"] == "flock" for row in rows(log)):
+        assert p.poll() is None and time.monotonic() < deadline, "no flock row on disk mid-flight"
+        time.sleep(0.05)
     p.send_signal(signal.SIGINT)
     rest, err = p.communicate(timeout=60)
     assert p.returncode == 130, "".join(out) + rest + err
@@ -248,6 +254,7 @@ def test_sigint_mid_flight_lands_everyone(tmp_mod, model, cache):
     over = [e for e in s["events"] if e["text"].startswith("flight over")]
     assert landing and "SIGINT" in landing[0]["text"]
     assert over and over[0]["t"] - landing[0]["t"] <= 8.0  # landing_timeout_s
+    assert not any(e["text"].startswith("leader trajectory done") for e in s["events"])   # mid-flock
     # what the flight recorded, not how long the test waited: the landing cut the flock phase
     # short (no policy tick after it) and the log ends with every drone landing
     ticks = rows(log)
@@ -306,12 +313,16 @@ def _figures(log: Path) -> dict:
     return s
 
 
-def test_lockstep_same_seed_same_flight(tmp_mod, model, cache):
+def test_lockstep_same_seed_same_flight(tmp_mod, model, cache, fly_here):
+    """Seed 0 twice as an operator runs it (two processes), seed 1 in this process; a short
+    flight (as the fault campaign's: every phase, a short leader path)."""
     logs = []
     for k, seed in enumerate((0, 0, 1)):
-        path = test_flight(tmp_mod, model, name=f"lockstep{k}", dry_run={"seed": seed})
+        path = test_flight(tmp_mod, model, name=f"lockstep{k}", dry_run={"seed": seed}, takeoff_s=1.5,
+                           hover_s=1.0, land_s=1.5, leader={"speed": 0.85, "waypoints": [[-0.2, 0.0]]})
         logs.append(tmp_mod / f"log_lockstep{k}")
-        r = fly([path, "--dry-run", "--no-rerun-save", "--log-dir", logs[-1]], cache)
+        args = [path, "--dry-run", "--no-rerun-save", "--log-dir", logs[-1]]
+        r = fly(args, cache) if k < 2 else fly_here(args, cache)
         assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     a, b, c = (_figures(log) for log in logs)
     assert a["clock"] == "lockstep" and a["completed"] and a["landed"] == 6
@@ -443,11 +454,11 @@ def test_bad_firmware_param_stops_before_arming(tmp_mod, model, cache, fly_here)
 @pytest.mark.slow
 @pytest.mark.skipif(not (ROOT / "models" / "stgnn_l3.onnx").exists(),
                     reason="models/stgnn_l3.onnx not built yet")
-def test_six_obstacle_dry_run_with_the_shipped_policy(tmp_path):
-    """The README's flight with the shipped policy, in lockstep (what it flies, not its timing:
-    the real-time flights above keep the wall clock's deadlines exercised)."""
+def test_six_obstacle_dry_run_with_the_shipped_policy(tmp_path, fly_here):
+    """The README's flight with the shipped policy, in lockstep and in this process (what it
+    flies, not its timing: the real-time flights above keep the wall clock's deadlines exercised)."""
     log = tmp_path / "log"
-    r = fly([SIX, "--dry-run", "--log-dir", log], tmp_path / "toc", timeout=300)
+    r = fly_here([SIX, "--dry-run", "--log-dir", log], tmp_path / "toc")
     s = json.loads((log / "summary.json").read_text())
     assert r.returncode == 0, (s.get("reason"), r.stdout[-2000:])
     assert s["completed"] and s["landed"] == 6 and s["collisions"] == 0
@@ -486,19 +497,28 @@ def test_lighthouse_dropout_drops_that_drone(tmp_mod, model, cache, action, fly_
 
 @pytest.mark.slow
 def test_second_sigint_is_an_emergency_stop(tmp_mod, model, cache):
-    path = test_flight(tmp_mod, model, name="estop", land_s=6.0)
+    """Real signals to a real process, in lockstep: the first once flocking begins, the second once
+    the flight says the landing began (a 20 s landing, cut by the emergency stop), each on the
+    line the flight prints, so the pace of the flight cannot move either out of its phase."""
+    path = test_flight(tmp_mod, model, name="estop", land_s=20.0, safety={"landing_timeout_s": 30.0})
     log = tmp_mod / "log_estop"
     p = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
-                          "--no-rerun-save", "--log-dir", str(log)], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=env(cache), cwd=ROOT)
+                          "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(cache),
+                         cwd=ROOT)
+    out = []
     for line in p.stdout:
+        out.append(line)
         if "flocking behind the leader" in line:
+            p.send_signal(signal.SIGINT)
+        if "landing all drones" in line:
             break
     p.send_signal(signal.SIGINT)
-    time.sleep(1.0)                       # landing (6 s) under way
-    p.send_signal(signal.SIGINT)
     rest, err = p.communicate(timeout=60)
-    assert p.returncode == 4, rest + err
+    assert p.returncode == 4, "".join(out) + rest + err
     assert "EMERGENCY STOP" in err and "Traceback" not in err
     s = json.loads((log / "summary.json").read_text())
-    assert any("EMERGENCY STOP sent" in e["text"] for e in s["events"])
+    landing = [e for e in s["events"] if e["text"].startswith("landing all drones")]
+    estop = [e for e in s["events"] if "EMERGENCY STOP sent" in e["text"]]
+    assert landing and "SIGINT" in landing[0]["text"], s["events"]
+    assert estop and estop[0]["t"] >= landing[0]["t"], s["events"]    # the second one, while landing
