@@ -12,6 +12,7 @@ import pyarrow as pa
 import pytest
 
 from crazyflock.viz import DRONE_COLORS, RED, FlightViz, palette, rrd_entities
+from test_fly import fly_here  # noqa: F401 -- the fixture (tests/ is on sys.path, conftest)
 
 
 def rows(path, entity: str, component: str) -> list[tuple[float | None, object]]:
@@ -247,17 +248,19 @@ def test_flight_scene_takes_the_limits_and_plan_from_the_flight_file(tmp_path):
 
 
 @pytest.mark.slow
-def test_dry_run_rrd_has_the_layout_the_flight_and_nothing_stale(tmp_path):
+def test_dry_run_rrd_has_the_layout_the_flight_and_nothing_stale(tmp_path, fly_here, capsys):  # noqa: F811
     """A dry run (test policy, short flight) through `crazyflock fly`: its flight.rrd holds the
     blueprint, the drones where ticks.csv has them, and no leader / links / setpoints after the
     landing begins; `crazyflock analyze` on the same log draws it and its offline metrics match
-    the loop's own (summary.json) on the flock phase."""
-    from test_fly import env, fly, linear_policy, rows as csv_rows, test_flight
+    the loop's own (summary.json) on the flock phase. Both commands run in this process
+    (crazyflock.cli.main: what they write, not how a process starts)."""
+    from crazyflock.cli import main
+    from test_fly import linear_policy, rows as csv_rows, test_flight
 
     model = linear_policy(tmp_path / "linear.onnx")
     path = test_flight(tmp_path, model, name="vizcheck", hover_s=0.5)
     log = tmp_path / "log"
-    r = fly([path, "--dry-run", "--log-dir", log], tmp_path / "toc")   # test_fly's way (lockstep)
+    r = fly_here([path, "--dry-run", "--log-dir", log], tmp_path / "toc")   # test_fly's way (lockstep)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     rrd = log / "flight.rrd"
     assert sum(c == "TimeSeries" for c, _ in blueprint_views(rrd).values()) == 6
@@ -275,14 +278,11 @@ def test_dry_run_rrd_has_the_layout_the_flight_and_nothing_stale(tmp_path):
         last = max(t for t, _ in rows(rrd, ent, comp))
         assert last < land + 1e-3, ent
         assert any(last < t < land + 0.2 for t in cleared_at(rrd, ent)), ent
-    import subprocess
-    import sys
-
     png = tmp_path / "f.png"
-    a = subprocess.run([sys.executable, "-m", "crazyflock.cli", "analyze", str(log), "--plot", str(png),
-                        "--json"], capture_output=True, text=True, env=env(tmp_path / "toc"), timeout=120)
-    assert a.returncode == 0, a.stderr
-    table = json.loads(a.stdout.splitlines()[0])
+    code = main(["analyze", str(log), "--plot", str(png), "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    table = json.loads(out.splitlines()[0])
     assert table["flock"]["completion"] is True and table["flock"]["mae"] > 0
     assert Path(png).stat().st_size > 10_000
     # the offline expert on the logged states agrees with the flight loop's own figures
