@@ -24,12 +24,13 @@ from crazyflock.metrics import FlockMetrics  # noqa: E402
 from crazyflock.observe import observe  # noqa: E402
 from crazyflock.world import World, training_scenario  # noqa: E402
 
-SCENARIO = training_scenario(6, steps=600)
+SCENARIO = training_scenario(6, steps=400)
 
 
 def _tiny_folder(path, scale: float):
     """A tiny random STGNN (seed 1) with action scale `scale`: at 3, three of 4 episodes of
-    seed 2 collide within 600 ticks and one completes; at 10, all four collide early."""
+    seed 2 collide within 400 ticks (at ticks 19, 221, 320) and one completes; at 10, all four
+    collide early."""
     data = collect(training_scenario(6, steps=120), 6, seed=1)
     torch.manual_seed(1)
     model = build("stgnn", 2, hidden=16)
@@ -105,7 +106,8 @@ def test_evaluation_flies_what_the_old_loop_flew(folder):
     assert 0 < ref_values["completed"].sum() < 4             # the skipping is exercised
     assert res.traj.shape == ref_traj.shape
     # float tolerance: once episodes have collided the policy runs on fewer rows, and a GEMM of
-    # another size may round the last bit differently (~1e-7 m after 600 ticks here)
+    # another size may round the last bit differently (~1e-7 m had been seen after 600 ticks;
+    # bit-identical over these 400 with torch 2.13)
     np.testing.assert_allclose(res.traj, ref_traj, atol=1e-5, rtol=0)
     for key in ("mae", "tau", "dmin", "v"):
         np.testing.assert_allclose(res.values[key], ref_values[key], atol=1e-5, rtol=1e-5,
@@ -227,7 +229,13 @@ def test_sim_backend_flag(folder, capsys):
 
 def test_bench_sim_policy_smoke():
     """tools/bench_sim.py --policy runs each cell in a child process, on this checkout at each
-    --threads and on a git revision's code side by side, and prints one line per row."""
+    --threads and on a git revision's code side by side, and prints one line per row.
+
+    The plumbing is under test, not the kernels' speed: numba runs them uncompiled here
+    (NUMBA_DISABLE_JIT, inherited by the cells). numba caches by the source file's path, so the
+    baseline's fresh `git archive` copy compiled every kernel again on each run (~10 CPU s of
+    the test's ~20 s); the compiled kernels are exercised by the rest of the suite."""
+    import os
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[1]
@@ -236,7 +244,8 @@ def test_bench_sim_policy_smoke():
     r = subprocess.run([sys.executable, str(root / "tools" / "bench_sim.py"), "--policy", "--sizes",
                         "6", "--trials", "1", "--steps", "5", "--repeat", "1", "--onnx-only",
                         "--threads", "1", "2", "--before", "HEAD"],
-                       capture_output=True, text=True, timeout=300)
+                       capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, NUMBA_DISABLE_JIT="1"))
     assert r.returncode == 0, r.stderr
     rows = [line.split() for line in r.stdout.splitlines() if line.startswith("stgnn_l3.onnx")]
     assert [row[:3] for row in rows] == [["stgnn_l3.onnx", "6", "1"], ["stgnn_l3.onnx", "6", "2"]]
