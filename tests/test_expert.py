@@ -203,12 +203,16 @@ def test_mae_is_measured_against_the_models_own_expert():
     assert other["mae"]["mean"] > 0.1
 
 
-def test_train_with_a_named_gain_set_labels_with_it_and_records_it(tmp_path):
+def test_train_with_a_named_gain_set_labels_with_it_and_records_it(tmp_path, capsys):
     """`crazyflock train --expert-gains soft`: the data's labels are the soft expert's, the
-    folder records the set, and sim's MAE is then measured against it; a bad name is one line."""
+    folder records the set, and sim's MAE is then measured against it; a bad name is one line.
+    The training runs in this process (test_learn's _train_here), the bad name in a real one."""
     import json
     import subprocess
     import sys
+
+    pytest.importorskip("torch")
+    from test_learn import _train_here
 
     from crazyflock.control.expert import gain_set
     from crazyflock.learn.data import Dataset
@@ -217,10 +221,8 @@ def test_train_with_a_named_gain_set_labels_with_it_and_records_it(tmp_path):
             "--iterations", "1", "--episodes-per-iter", "6", "--epochs", "1", "--dagger-epochs",
             "1", "--hidden", "16", "--quiet", "--device", "cpu")
     out, data = tmp_path / "m", tmp_path / "d.npz"
-    cli = [sys.executable, "-m", "crazyflock.cli", "train", *tiny, "--out", str(out), "--data",
-           str(data)]
-    r = subprocess.run([*cli, "--expert-gains", "soft"], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    argv = [*tiny, "--out", str(out), "--data", str(data)]
+    assert _train_here(capsys, *argv, "--expert-gains", "soft") == 0
     meta = json.loads((out / "metadata.json").read_text())
     soft = gain_set("soft")
     assert meta["expert_gains"] == "soft" and meta["recipe"]["expert_gains"] == "soft"
@@ -232,7 +234,8 @@ def test_train_with_a_named_gain_set_labels_with_it_and_records_it(tmp_path):
     u = expert_action(w.p, w.v, p_r, v_r, w.obstacles, s.rc, soft, s.umax)
     np.testing.assert_allclose(d.U[:, 0], u, rtol=1e-6, atol=1e-5)
     assert not np.allclose(u, expert_action(w.p, w.v, p_r, v_r, w.obstacles, s.rc, umax=s.umax))
-    bad = subprocess.run([*cli, "--expert-gains", "wobbly"], capture_output=True, text=True)
+    bad = subprocess.run([sys.executable, "-m", "crazyflock.cli", "train", *argv, "--expert-gains",
+                          "wobbly"], capture_output=True, text=True)
     assert bad.returncode == 2 and "--expert-gains: invalid choice: 'wobbly'" in bad.stderr
     assert "Traceback" not in bad.stderr
 
