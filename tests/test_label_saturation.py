@@ -53,24 +53,31 @@ def test_parse_gains():
 
 
 @pytest.mark.slow
-def test_tool_prints_both_tables_for_the_named_sets(tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "tools" / "label_saturation.py"),
-                        "--policy-sizes", "20", "--own-sizes", "20", "--sat-trials", "2",
-                        "--every", "20", "--sizes", "20", "--trials", "2", "--cache",
-                        str(tmp_path)], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    rows = {line.split(" |")[0].strip("| "): line for line in r.stdout.splitlines()
+def test_tool_prints_both_tables_for_the_named_sets(tmp_path, capsys):
+    """The two runs in this process (the tool's main), the bad --policy in a real one (its exit
+    code and stderr)."""
+    argv = ["--policy-sizes", "20", "--own-sizes", "20", "--sat-trials", "2", "--every", "20",
+            "--sizes", "20", "--trials", "2", "--cache", str(tmp_path)]
+
+    def run():
+        tool.main(argv)
+        return capsys.readouterr().out
+
+    stdout = run()
+    rows = {line.split(" |")[0].strip("| "): line for line in stdout.splitlines()
             if line.startswith("| stiff") or line.startswith("| soft")}
     assert set(rows) == {"stiff (ca=2,cb=2,cg=8,c1=3)", "soft (ca=0.5,cb=0.25,cg=2,c1=3)"}
     share = {k: [float(x.strip(" %")) for x in v.split("|")[2:-1]] for k, v in rows.items()}
     stiff, soft = share["stiff (ca=2,cb=2,cg=8,c1=3)"], share["soft (ca=0.5,cb=0.25,cg=2,c1=3)"]
     assert soft[1] < stiff[1]           # fewer saturated labels on the policy's states
-    assert "expert soft (ca=0.5,cb=0.25,cg=2,c1=3): 2 trials" in r.stdout
+    assert "expert soft (ca=0.5,cb=0.25,cg=2,c1=3): 2 trials" in stdout
     assert (tmp_path / "states_n20.npz").is_file()   # the recording is cached (no pickle)
-    again = subprocess.run(r.args, capture_output=True, text=True, timeout=600)
-    assert again.stdout.split("expert ")[0] == r.stdout.split("expert ")[0]
-    bad = subprocess.run([*r.args[:2], "--policy", str(tmp_path / "none.onnx")],
-                         capture_output=True, text=True)
+    # the saturation tables again, from the cache ("\nexpert ": the closed-loop tables' titles;
+    # the first "expert " is in the saturation title line, which was all that had been compared)
+    tables = stdout.split("\nexpert ")[0]
+    assert "| soft (ca=0.5" in tables and run().split("\nexpert ")[0] == tables
+    bad = subprocess.run([sys.executable, str(ROOT / "tools" / "label_saturation.py"), "--policy",
+                          str(tmp_path / "none.onnx")], capture_output=True, text=True)
     assert bad.returncode == 1 and "no such file" in bad.stderr and "Traceback" not in bad.stderr
 
 
