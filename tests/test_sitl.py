@@ -197,11 +197,20 @@ def test_sitl_fault_flags_reach_the_drones(tmp_path):
         script = tmp_path / "fault_client.py"
         script.write_text(FAULT_CLIENT)
         out = {}
-        for k in (0, 1):
-            res = subprocess.run([sys.executable, str(script), f"udp://127.0.0.1:{port + k}",
-                                  str(tmp_path), "0.6"], capture_output=True, text=True, timeout=60)
-            assert res.returncode == 0, res.stderr[-2000:]
-            out[k] = json.loads(res.stdout.strip().splitlines()[-1])
+        clients = {k: subprocess.Popen([sys.executable, str(script), f"udp://127.0.0.1:{port + k}",
+                                        str(tmp_path / f"toc{k}"), "0.6"], stdout=subprocess.PIPE,
+                                       stderr=subprocess.PIPE, text=True)
+                   for k in (0, 1)}                  # side by side: each its own drone and port
+        try:
+            for k, client in clients.items():
+                stdout, stderr = client.communicate(timeout=60)
+                assert client.returncode == 0, stderr[-2000:]
+                out[k] = json.loads(stdout.strip().splitlines()[-1])
+        finally:
+            for client in clients.values():
+                if client.poll() is None:
+                    client.kill()
+                    client.wait()
     finally:
         rc, err = stop_server(proc)
     assert out[0]["pm.state"] == 0 and out[0]["lighthouse.bsReceive"] > 0   # drone 0: no faults
