@@ -155,10 +155,24 @@ def test_export_bad_input(capsys, tmp_path):
     assert not (tmp_path / "m.onnx").exists()
 
 
-def test_export_that_fails_its_checks_leaves_the_old_file(exported, capsys):
+def test_export_that_fails_its_checks_leaves_the_old_file(exported, capsys, monkeypatch):
+    """The gate, not the tracer, is under test: torch.onnx.export hands back the graph the
+    fixture exported from this very folder (a dynamo export costs ~8 s; the fixture and
+    test_export_every_kind run real ones), marked so that a file written anyway would differ;
+    the checks that follow it are the real ones."""
     folder, out = exported
     before = out.read_bytes()
+    traced = []
+
+    def same_graph(*args, **kwargs):
+        traced.append(kwargs.get("dynamo"))
+        proto = onnx.load(str(out))
+        proto.doc_string = "traced again"
+        return type("Program", (), {"model_proto": proto})()
+
+    monkeypatch.setattr(torch.onnx, "export", same_graph)
     err = _cli_error(capsys, ["export", str(folder), "--out", str(out), "--tolerance", "1e-12"])
+    assert traced == [True]
     assert str(out) in err and "not written" in err and "1e-12" in err
     assert out.read_bytes() == before and not out.with_name(out.name + ".partial").exists()
 
