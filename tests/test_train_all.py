@@ -132,7 +132,7 @@ def test_resume_keeps_finished_trainings_and_retrains_another_recipe(local_study
         cell["summary"]["MARK"] = "cached"
         cell["key"]["trials"] += f.name == "stgnn_l1_seed0_n20.json"
         (out / "cells" / f.name).write_text(json.dumps(cell))
-    data = str(tmp_path / "expert_{seed}.npz")
+    data = str(local_study / "expert_{seed}.npz")   # the stopped study's data, as a resume would
     assert train_all.main(["--out", str(out), "--data", data, "--resume", *TINY, *TINY_TRAIN]) == 0
     _, resumed = _cells(out)
     assert resumed[("stgnn_l1", 0, 20)].get("MARK") is None         # another key: flown again
@@ -153,25 +153,37 @@ def test_resume_keeps_finished_trainings_and_retrains_another_recipe(local_study
 
 @pytest.mark.slow
 def test_evaluate_only_reports_a_partial_study_and_trains_nothing(local_study, tmp_path):
+    """Seed 0 trained, its cell not yet flown; the baselines' cells already there (kept: it
+    implies --resume) and seed 1 not started. The stopped study's expert data, as it would be."""
     out = tmp_path / "study"
     src, dst = local_study / "seed0" / "stgnn_l1", out / "seed0" / "stgnn_l1"
     dst.mkdir(parents=True)   # seed 0 finished, seed 1 not started
     for f in src.iterdir():
         (dst / f.name).write_bytes(f.read_bytes())
-    assert train_all.main(["--out", str(out), "--data", str(tmp_path / "expert_{seed}.npz"),
-                           "--evaluate-only", *TINY, *TINY_TRAIN]) == 0
+    (out / "cells").mkdir()
+    for name in ("expert_n20.json", "saber_n20.json"):
+        cell = json.loads((local_study / "cells" / name).read_text())
+        cell["summary"]["MARK"] = "cached"
+        (out / "cells" / name).write_text(json.dumps(cell))
+    data = str(local_study / "expert_{seed}.npz")
+    assert train_all.main(["--out", str(out), "--data", data, "--evaluate-only", *TINY,
+                           *TINY_TRAIN]) == 0
     assert not (out / "seed1" / "stgnn_l1" / "weights.pt").exists()
     doc, cells = _cells(out)
     assert [t["returncode"] for t in doc["trainings"]] == [0, None]
     assert set(cells) == {("expert", None, 20), ("saber", None, 20), ("stgnn_l1", 0, 20)}
+    seed0 = ("stgnn_l1", 0, 20)
+    assert cells[("expert", None, 20)]["MARK"] == "cached" and "MARK" not in cells[seed0]
+    flown = _cells(local_study)[1][seed0]       # flown now: as the study flew it
+    assert cells[seed0]["completion_rate"] == flown["completion_rate"]
+    assert cells[seed0]["mae"]["mean"] == pytest.approx(flown["mae"]["mean"], rel=1e-6)
     r = subprocess.run([sys.executable, str(ROOT / "tools" / "reproduce_tables.py"), "--study",
                         str(out)], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "| stgnn_l1 | 1 | " in r.stdout and r.stdout.count("| 0 | 1 |") == 1   # 1 not trained
     assert "| STGNN L=1 | 1 of 2 | " in r.stdout            # the cell says the seed it lacks
     (out / "cells" / "saber_n20.json").unlink()   # --report-only: what is there, nothing new
-    assert train_all.main(["--out", str(out), "--data", str(tmp_path / "expert_{seed}.npz"),
-                           "--report-only", *TINY, *TINY_TRAIN]) == 0
+    assert train_all.main(["--out", str(out), "--data", data, "--report-only", *TINY, *TINY_TRAIN]) == 0
     assert set(_cells(out)[1]) == {("expert", None, 20), ("stgnn_l1", 0, 20)}
     assert not (out / "cells" / "saber_n20.json").exists()
 
