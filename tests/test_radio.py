@@ -121,6 +121,15 @@ def log_block(scf, names, period_ms=10, count=20):
     return out
 
 
+def param_value(cf, name, want, timeout=2.0):
+    """cflib's copy of a parameter once it reads `want` (its reply handled), or after `timeout`
+    of wall time: a reply waited for, not a fixed sleep a loaded machine can outlast."""
+    deadline = time.monotonic() + timeout
+    while cf.param.get_value(name) != want and time.monotonic() < deadline:
+        time.sleep(0.01)
+    return cf.param.get_value(name)
+
+
 def arm(cf):
     cf.supervisor.send_arming_request(True)
     deadline = time.time() + 1.0
@@ -258,8 +267,7 @@ def test_param_set_get_roundtrip_and_access(radio):
         assert got.wait(1.0)
         assert float(cf.param.get_value("posCtlPid.xVelMax")) == pytest.approx(0.7)
         cf.param.set_value("led.bitmask", 5)
-        time.sleep(0.1)
-        assert cf.param.get_value("led.bitmask") == "5"
+        assert param_value(cf, "led.bitmask", "5") == "5"
         with pytest.raises(AttributeError):                     # read-only in the TOC
             cf.param.set_value("deck.bcLighthouse4", 0)
         with pytest.raises(KeyError):
@@ -487,19 +495,26 @@ def test_swarm_parallel_safe_with_six_drones(radio, tmp_path):
 
 
 # -------------------------------------------------------------------------- faults
-def test_fault_link_drop_reports_connection_lost(radio, toc_cache):
-    (u,) = start(radio, faults=FaultConfig(link_drop_at_s=0.6))
+def test_fault_link_drop_reports_connection_lost(sim, toc_cache):
+    """In lockstep: the drop comes 0.6 s of firmware time after the connect, however long the
+    connect and arming took on the machine."""
+    (u,) = start(sim, faults=FaultConfig(link_drop_at_s=0.6))
     lost = threading.Event()
     with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:
         scf.cf.connection_lost.add_callback(lambda uri, msg: lost.set())
         arm(scf.cf)
         scf.cf.high_level_commander.takeoff(0.4, 0.5)
+        run(sim, 0.5)
+        assert not lost.is_set()
+        run(sim, 0.5)
         assert lost.wait(2.0)
     # the drone keeps flying its last HL plan (no setpoints needed) but is unreachable
+    assert sim.true_state(u)["flying"]
     cf = Crazyflie()
     failed = threading.Event()
     cf.connection_failed.add_callback(lambda uri, msg: failed.set())
     cf.open_link(u)
+    run(sim, 0.3)
     assert failed.wait(2.0)
     cf.close_link()
 
@@ -756,9 +771,10 @@ def test_param_set_by_name_and_estimator_reset(radio):
         scf.wait_for_params()
         cf.param.set_value_raw("led.bitmask", 0x08, 7)      # MISC set-by-name, uint8
         time.sleep(0.1)
-        cf.param.request_param_update("led.bitmask")
-        time.sleep(0.1)
-        assert cf.param.get_value("led.bitmask") == "7"
+        read = threading.Event()
+        cf.param.add_update_callback(group="led", name="bitmask", cb=lambda n, v: read.set())
+        cf.param.request_param_update("led.bitmask")        # read back from the drone
+        assert read.wait(2.0) and cf.param.get_value("led.bitmask") == "7"
         before = log_block(scf, ["kalman.varPX"], 10, count=1)[0][1]["kalman.varPX"]
         cf.param.set_value("kalman.resetEstimation", 1)
         time.sleep(0.05)
