@@ -31,3 +31,19 @@ def test_shipped_stgnn_l3_flies_a_seeded_episode_without_collision():
     s = res.summary()
     assert s["completion_rate"] == 1.0
     assert s["mae"]["mean"] is not None and s["dmin"]["mean"] > scenario.min_dist
+
+
+def test_generalizing_stgnn_l3_records_its_sizes_and_init_and_flies_fifty():
+    """models/stgnn_l3_general: trained on N = 20 / 50 / 100 from the shipped init (the weights
+    metadata.json names by sha256), and a seeded N = 50 swarm flies it without collision."""
+    import hashlib
+
+    model, meta = checkpoint.load(MODELS / "stgnn_l3_general")
+    assert model.kind == "stgnn" and model.L == 3 and meta["training_scenario"]["sizes"] == [20, 50, 100]
+    init = MODELS / "experiments" / "stgnn_l3_study_seed0" / "weights.pt"
+    assert meta["init"]["weights_sha256"] == hashlib.sha256(init.read_bytes()).hexdigest()
+    scenario = training_scenario(50, steps=300)
+    res = run_trials(scenario, make_controller(str(MODELS / "stgnn_l3_general.onnx")), trials=2,
+                     seed=7, progress=False)
+    s = res.summary()
+    assert s["completion_rate"] == 1.0 and s["dmin"]["mean"] > scenario.min_dist
