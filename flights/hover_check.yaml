@@ -11,7 +11,7 @@ altitude_m: 0.6
 takeoff_s: 2.5
 hover_s: 3.0
 land_s: 2.5
-model: ../models/stgnn_l3.onnx
+model: ../models/stgnn_l3_general.onnx   # STGNN L=3 trained on N = 20, 50, 100 (docs/learning.md)
 control: {rate_hz: 100, setpoint: velocity}
 comm: {range: 1.0, loss: 0.0}
 frame: {offset: [0.0, 0.0], scale: 0.5}

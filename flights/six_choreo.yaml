@@ -37,7 +37,7 @@ land:                         # the planned landing; any other landing is the hi
   reverse: true               # the takeoff flown backwards: down to the floor
 land_s: 2.5                   # the high-level land (interrupt, safety, lost drone)
 
-model: ../models/stgnn_l3.onnx
+model: ../models/stgnn_l3_general.onnx   # STGNN L=3 trained on N = 20, 50, 100 (docs/learning.md)
 control:
   rate_hz: 100                # must equal 1 / the model's dt
   setpoint: velocity          # velocity: integrate u into world velocity setpoints; position: into positions

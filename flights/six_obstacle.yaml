@@ -30,7 +30,7 @@ takeoff_s: 2.5
 hover_s: 2.0                  # hover after the leader's trajectory ends, then land
 land_s: 2.5
 
-model: ../models/stgnn_l3.onnx
+model: ../models/stgnn_l3_general.onnx   # STGNN L=3 trained on N = 20, 50, 100 (docs/learning.md)
 control:
   rate_hz: 100                # must equal 1 / the model's dt
   setpoint: velocity          # velocity: integrate u into world velocity setpoints; position: into positions

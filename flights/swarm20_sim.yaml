@@ -35,7 +35,7 @@ altitude_m: 1.0
 takeoff_s: 2.5
 hover_s: 2.0
 land_s: 2.5
-model: ../models/stgnn_l3.onnx
+model: ../models/stgnn_l3_general.onnx   # STGNN L=3 trained on N = 20, 50, 100 (docs/learning.md)
 # predict_s: the policy sees each drone's position carried 60 ms (+ its state age) ahead at its
 # velocity -- about the mock Crazyflie's delay from a state to acting on the answer (40 ms attitude
 # lag + setpoint transport). The policy's close-range avoidance was learned on a world that
