@@ -79,9 +79,13 @@ def free_base_port(n: int) -> int:
     raise RuntimeError("no free UDP ports")
 
 
-def start_server(*args):
+def start_server(*args, sigint_ignored=False):
+    """`crazyflock sitl ARGS`, once it says it is serving. sigint_ignored: start it with SIGINT
+    ignored, as a shell's `&` job (or a CI step run in the background) inherits it."""
+    ignore = (lambda: signal.signal(signal.SIGINT, signal.SIG_IGN)) if sigint_ignored else None
     proc = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "sitl", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=ignore)
     lines = []
     deadline = time.time() + 20
     while time.time() < deadline:
@@ -144,6 +148,12 @@ def test_flight_file_positions_probe_and_clean_stop(tmp_path):
     finally:
         rc, err = stop_server(proc)
     assert rc in (0, 130) and "Traceback" not in err
+
+
+def test_ctrl_c_stops_a_server_that_inherited_sigint_ignored():
+    proc, _ = start_server("--n", "1", "--port", str(free_base_port(1)), sigint_ignored=True)
+    rc, err = stop_server(proc)
+    assert rc == 130 and "sitl stopped" in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("content, field", [

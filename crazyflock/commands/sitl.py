@@ -83,6 +83,10 @@ def run(args) -> int:
     """Drones -> faults -> mock radio -> UDP server -> serve until Ctrl-C / SIGTERM / --duration."""
     from crazyflock.radio import FaultConfig, MockRadio
 
+    if threading.current_thread() is threading.main_thread():
+        # Ctrl-C stops the server even when this process inherited SIGINT ignored (a shell's `&`
+        # job, a CI runner's background step), where Python installs no handler of its own
+        signal.signal(signal.SIGINT, signal.default_int_handler)
     starts = _starts(args)
     faults, targets = _faults(args, len(starts))
     radio = MockRadio(seed=args.seed)
