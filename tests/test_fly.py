@@ -452,8 +452,8 @@ def test_bad_firmware_param_stops_before_arming(tmp_mod, model, cache, fly_here)
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not (ROOT / "models" / "stgnn_l3.onnx").exists(),
-                    reason="models/stgnn_l3.onnx not built yet")
+@pytest.mark.skipif(not (ROOT / "models" / "stgnn_l3_general.onnx").exists(),
+                    reason="models/stgnn_l3_general.onnx not built yet")
 def test_six_obstacle_dry_run_with_the_shipped_policy(tmp_path, fly_here):
     """The README's flight with the shipped policy, in lockstep and in this process (what it
     flies, not its timing: the real-time flights above keep the wall clock's deadlines exercised)."""
