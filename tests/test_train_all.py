@@ -154,7 +154,7 @@ def test_resume_keeps_finished_trainings_and_retrains_another_recipe(local_study
 @pytest.mark.slow
 def test_evaluate_only_reports_a_partial_study_and_trains_nothing(local_study, tmp_path):
     """Seed 0 trained, its cell not yet flown; the baselines' cells already there (kept: it
-    implies --resume) and seed 1 not started. The stopped study's expert data, as it would be."""
+    implies --resume) and seed 1 not started. No expert data: training nothing, it builds none."""
     out = tmp_path / "study"
     src, dst = local_study / "seed0" / "stgnn_l1", out / "seed0" / "stgnn_l1"
     dst.mkdir(parents=True)   # seed 0 finished, seed 1 not started
@@ -165,10 +165,11 @@ def test_evaluate_only_reports_a_partial_study_and_trains_nothing(local_study, t
         cell = json.loads((local_study / "cells" / name).read_text())
         cell["summary"]["MARK"] = "cached"
         (out / "cells" / name).write_text(json.dumps(cell))
-    data = str(local_study / "expert_{seed}.npz")
+    data = str(tmp_path / "expert_{seed}.npz")
     assert train_all.main(["--out", str(out), "--data", data, "--evaluate-only", *TINY,
                            *TINY_TRAIN]) == 0
     assert not (out / "seed1" / "stgnn_l1" / "weights.pt").exists()
+    assert not list(tmp_path.glob("expert_*.npz"))
     doc, cells = _cells(out)
     assert [t["returncode"] for t in doc["trainings"]] == [0, None]
     assert set(cells) == {("expert", None, 20), ("saber", None, 20), ("stgnn_l1", 0, 20)}

@@ -255,7 +255,7 @@ class LocalStudy:
 
         self.args, self.todo, self.gains = args, todo, gains
         self.data = {}
-        for s in sorted({j["seed"] for j in todo}):
+        for s in sorted({j["seed"] for j in todo if self._will_train(j)}):  # not for cells only
             self.data[s] = (Path(args.data.format(seed=s)) if args.data else
                             ROOT / "data" / f"expert_{gains}_seed{s}.npz")
             build_data(self.data[s], args.extra, s)
@@ -268,6 +268,11 @@ class LocalStudy:
         # spawn: a forked child of a process whose numba / torch threads already run can die
         self.pool = ProcessPoolExecutor(max_workers=max(args.jobs, 1),
                                         mp_context=multiprocessing.get_context("spawn"))
+
+    def _will_train(self, job) -> bool:
+        """Not --evaluate-only / --report-only, and not a finished training that --resume keeps."""
+        a = self.args
+        return not a.evaluate_only and not (a.resume and finished_training(job))
 
     def _put(self, priority: int, task) -> None:
         self.work.put((priority, next(self.order), task))
