@@ -165,25 +165,47 @@ def lost_obstacles(log: FlightLogData, k: int) -> np.ndarray:
     return np.array(out).reshape(-1, 3)
 
 
+def logged_gains(log: FlightLogData):
+    """The expert gains the flown model was trained against, as the station recorded them in
+    summary.json's metrics (`expert_gains`); the class default for a log that records none."""
+    from crazyflock.control.expert import ExpertGains
+
+    rec = (log.summary.get("metrics") or {}).get("expert_gains")
+    try:
+        return ExpertGains(**{k: float(rec[k]) for k in ("ca", "cb", "cg", "c1")})
+    except (KeyError, TypeError, ValueError):
+        return ExpertGains()
+
+
+def gains_record(gains) -> dict:
+    """What summary.json and the metrics say of the expert the MAE is measured against."""
+    from crazyflock.control.expert import gain_set_name
+
+    return {"name": gain_set_name(gains), **{k: getattr(gains, k) for k in ("ca", "cb", "cg", "c1")}}
+
+
 def phase_metrics(log: FlightLogData) -> dict:
     """{phase: {ticks, duration_s, completion, mae, v, tau, dmin}} for each policy phase flown
-    and for all of them together ("policy"), in the policy frame like the paper."""
+    and for all of them together ("policy"), in the policy frame like the paper; MAE against the
+    expert the model was trained against (`logged_gains`)."""
     out = {}
     groups = [(p, log.phase == p) for p in POLICY_PHASES if (log.phase == p).any()]
     if len(groups) > 1:
         groups.append(("policy", np.isin(log.phase, POLICY_PHASES)))
     for name, mask in groups:
-        out[name] = metrics_over(log, np.flatnonzero(mask))
+        out[name] = metrics_over(log, np.flatnonzero(mask), logged_gains(log))
     return out
 
 
-def metrics_over(log: FlightLogData, ticks: np.ndarray) -> dict:
-    """C, MAE, V, tau, Dmin over these ticks (indices into the log), active drones with a state."""
-    from crazyflock.control.expert import expert_action
+def metrics_over(log: FlightLogData, ticks: np.ndarray, gains=None) -> dict:
+    """C, MAE, V, tau, Dmin over these ticks (indices into the log), active drones with a state;
+    MAE against the expert with these gains (default: the class default)."""
+    from crazyflock.control.expert import ExpertGains, expert_action
     from crazyflock.metrics import FlockMetrics
     from crazyflock.world.dynamics import clip_action
     from crazyflock.world.scenario import Scenario
 
+    gains = gains or ExpertGains()
     f, fm = log.flight, log.flight.frame
     rc, umax = f.spec.comm.range, Scenario.umax
     m = FlockMetrics(batch_shape=(), min_dist=f.spec.safety.collision_distance_m / fm.scale)
@@ -200,14 +222,15 @@ def metrics_over(log: FlightLogData, ticks: np.ndarray) -> dict:
         prp, vrp = fm.pos_to_policy(log.leader[ks, :2]), fm.vec_to_policy(log.leader[ks, 2:])
         lost = lost_obstacles(log, ks[0])       # the same for every tick of the run
         obst = fm.obstacles_to_policy(np.vstack([f.obstacles, lost])) if len(lost) else obst_p
-        ue = expert_action(pp, vp, prp, vrp, obst, rc=rc, umax=umax, backend="numpy")
+        ue = expert_action(pp, vp, prp, vrp, obst, rc=rc, gains=gains, umax=umax, backend="numpy")
         u = clip_action(log.u[ks][:, a], umax)
         for j in range(len(ks)):                # FlockMetrics accumulates tick by tick
             m.update(pp[j], vp[j], prp[j], vrp[j], u=u[j], u_expert=ue[j], obstacles=obst_p)
     vals = m.episode_values()
     dur = float(log.t[ticks[-1]] - log.t[ticks[0]]) if len(ticks) else 0.0
     return {"ticks": int(len(ticks)), "duration_s": dur, "completion": bool(vals["completed"]),
-            **{k: _num(vals[k]) for k in ("mae", "v", "tau", "dmin")}}
+            **{k: _num(vals[k]) for k in ("mae", "v", "tau", "dmin")},
+            "expert_gains": gains_record(gains)}
 
 
 def _runs_of_equal_rows(mask: np.ndarray) -> list[np.ndarray]:

@@ -18,7 +18,8 @@ import pytest
 import yaml
 
 from crazyflock.cli import main
-from crazyflock.control.expert import expert_action
+from crazyflock.control.expert import ExpertGains, expert_action, gain_set
+from crazyflock.flight_metrics import gains_record
 from crazyflock.station.flightlog import FlightLog
 from crazyflock.station.frames import FrameMap
 from crazyflock.station.leader import LeaderPath
@@ -39,8 +40,11 @@ SPEC = {
 PHASES = [("takeoff", 10), ("flock", 100), ("hover", 30), ("land", 10)]
 
 
-def write_log(d: Path, offset=(0.0, 0.0), leader_columns=True, drop_at=None) -> Path:
+def write_log(d: Path, offset=(0.0, 0.0), leader_columns=True, drop_at=None, gains=None,
+              record_gains=True) -> Path:
     """A flight log of SPEC: the drones fly the expert's u + offset (policy frame) at 100 Hz.
+    gains: that expert's (default: the class default), recorded in summary.json's metrics as the
+    station records the model's (record_gains).
     drop_at: from this tick on cf03 is dropped where it is; the others' expert counts it as a post
     of radius safety.min_separation_m (the flight loop's rule)."""
     d.mkdir(parents=True, exist_ok=True)
@@ -73,7 +77,8 @@ def write_log(d: Path, offset=(0.0, 0.0), leader_columns=True, drop_at=None) -> 
             if phase in ("flock", "hover"):
                 lead = (pr, vr)
                 u[active] = expert_action(p[active], v[active], fm.pos_to_policy(pr), fm.vec_to_policy(vr),
-                                          obst_now, backend="numpy") + np.asarray(offset)
+                                          obst_now, gains=gains or ExpertGains(),
+                                          backend="numpy") + np.asarray(offset)
             pw, vw = fm.pos_to_world(p), fm.vec_to_world(v)
             snap = SimpleNamespace(pos=np.c_[pw, np.full(n, 0.6)], vel=np.c_[vw, np.zeros(n)],
                                    age=np.zeros(n), lq=np.full(n, 100.0), vbat=np.full(n, 4.0),
@@ -86,7 +91,8 @@ def write_log(d: Path, offset=(0.0, 0.0), leader_columns=True, drop_at=None) -> 
             k, t = k + 1, t + dt
     log.write_summary({"flight": "tiny", "dry_run": True, "reason": "flight complete",
                        "events": [{"t": 5.0, "level": "info", "text": "takeoff"}],
-                       "metrics": {}})
+                       "metrics": {"expert_gains": gains_record(gains or ExpertGains())}
+                       if record_gains else {}})
     log.close()
     return d
 
@@ -115,6 +121,21 @@ def test_mae_is_the_offset_from_the_expert(tmp_path, capsys):
     table = json.loads(out)
     assert table["flock"]["mae"] == pytest.approx(0.5, abs=2e-3)
     assert table["policy"]["mae"] == pytest.approx(0.5, abs=2e-3)
+
+
+def test_mae_is_against_the_expert_the_model_was_trained_against(tmp_path, capsys):
+    """A soft-trained model flown: summary.json records the soft gains, and analyze measures the
+    MAE against that expert (~0 here); a log that records no gains is measured against the class
+    default, from which the soft expert's u is far."""
+    soft = write_log(tmp_path / "soft", gains=gain_set("soft"))
+    code, out, _ = analyze(capsys, soft, "--json")
+    table = json.loads(out)
+    assert code == 0 and table["flock"]["mae"] < 2e-3
+    assert table["flock"]["expert_gains"]["name"] == "soft"
+    assert "(soft gains" in analyze(capsys, soft)[1]
+    bare = json.loads(analyze(capsys, write_log(tmp_path / "bare", gains=gain_set("soft"),
+                                                record_gains=False), "--json")[1])
+    assert bare["flock"]["mae"] > 0.1 and bare["flock"]["expert_gains"]["name"] == "stiff"
 
 
 def test_a_dropped_drone_leaves_the_metrics_and_becomes_a_post(tmp_path, capsys):

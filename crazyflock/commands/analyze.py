@@ -25,6 +25,8 @@ from crazyflock.errors import UserError
 from crazyflock.flight_metrics import (  # noqa: F401 -- the log reader and metrics live there
     POLICY_PHASES,
     FlightLogData,
+    gains_record,
+    logged_gains,
     lost_obstacles,
     phase_metrics,
     read_ticks,
@@ -161,8 +163,10 @@ def print_report(log: FlightLogData, table: dict) -> None:
     if log.dropped_partial:
         print("note: the last tick was cut short in ticks.csv (the flight stopped mid-write) "
               "and is left out")
-    print(f"leader: {log.leader_source}; MAE against the expert evaluated offline on the logged "
-          "states (u clipped like `crazyflock sim`)")
+    gains = gains_record(logged_gains(log))["name"] or "custom"
+    print(f"leader: {log.leader_source}; MAE against the expert ({gains} gains: the model's, as "
+          "summary.json records them) evaluated offline on the logged states (u clipped like "
+          "`crazyflock sim`)")
     print(f"paper metrics (policy frame: world / {f.frame.scale:g}; Dmin, tau in policy metres)")
     print(f"  {'phase':8s} {'ticks':>6s} {'dur s':>6s} {'C':>3s} {'MAE':>8s} {'V':>9s} "
           f"{'tau':>7s} {'Dmin':>7s}")

@@ -475,6 +475,7 @@ class FlightRunner:
         of ticks.csv by the code of `crazyflock analyze` (crazyflock.flight_metrics), so the
         expert never runs in the tick loop and summary.json agrees with analyze on the same log.
         {} when no flock tick was logged."""
+        from crazyflock.control.expert import trained_gains
         from crazyflock.flight_metrics import metrics_over, read_ticks
 
         self.rec.log.maybe_flush(force=True)
@@ -483,7 +484,8 @@ class FlightRunner:
             flock = np.flatnonzero(log.phase == FLOCK)
             if not len(flock):
                 return {}
-            paper = metrics_over(log, flock)
+            gains = trained_gains(getattr(self.policy, "metadata", None))  # the model's own expert
+            paper = metrics_over(log, flock, gains)
         except Exception as exc:  # noqa: BLE001 -- a metrics bug must not lose the summary
             return {"error": repr(exc)}
         paper["phase"] = FLOCK
