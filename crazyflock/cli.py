@@ -11,6 +11,7 @@ import argparse
 import importlib
 import sys
 
+from crazyflock.console import silence_stdout
 from crazyflock.errors import UserError
 
 COMMANDS = {
@@ -59,6 +60,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"crazyflock {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:        # `crazyflock analyze LOG | head`: the reader left; no traceback
+        silence_stdout()
+        return 141                 # as a shell reports a process that SIGPIPE ended
 
 
 if __name__ == "__main__":

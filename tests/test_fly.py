@@ -288,6 +288,26 @@ def test_sigint_before_takeoff_stops_cleanly(tmp_mod, model, cache):
     assert not rows(log)                       # no tick of the flight loop was logged
 
 
+def test_a_closed_stdout_never_ends_the_flight(tmp_mod, model, cache):
+    """`crazyflock fly ... | head`: the reader leaves at takeoff; the flight flies on, lands every
+    drone and exits 0 without a traceback (the echo was lost, the flight log has it all)."""
+    path = test_flight(tmp_mod, model, name="pipe")
+    log = tmp_mod / "log_pipe"
+    p = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
+                          "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(cache),
+                         cwd=ROOT)
+    for line in p.stdout:
+        if "takeoff to" in line:
+            break
+    p.stdout.close()                           # the reader is gone: every later write is EPIPE
+    err = p.stderr.read()
+    assert p.wait(timeout=120) == 0, err[-2000:]
+    assert "Traceback" not in err and "Broken pipe" not in err
+    s = json.loads((log / "summary.json").read_text())
+    assert s["completed"] and s["landed"] == s["drones"] and s["reason"] == "flight complete"
+
+
 def test_sigint_at_process_start_aborts(tmp_mod, model, cache):
     """A Ctrl-C 0.3 s after launch, while the imports still run, is not lost: nothing flies."""
     path = test_flight(tmp_mod, model, name="atstart")

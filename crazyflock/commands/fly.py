@@ -24,6 +24,7 @@ import sys
 import time
 from pathlib import Path
 
+from crazyflock.console import say
 from crazyflock.errors import UserError
 
 
@@ -221,5 +222,5 @@ def _fly(runner, operator) -> int:
 def _report(summary: dict, log_dir: Path, rrd) -> None:
     keys = ["completed", "landed", "drones", "collisions", "dmin", "tick_p50_ms", "tick_p99_ms",
             "missed_deadlines", "packets_sent", "packets_lost", "reason"]
-    print(json.dumps({k: summary.get(k) for k in keys}, default=str))
-    print(f"flight log: {log_dir}" + (f"  rerun: {rrd}" if rrd else ""))
+    say(json.dumps({k: summary.get(k) for k in keys}, default=str))   # a closed stdout keeps the
+    say(f"flight log: {log_dir}" + (f"  rerun: {rrd}" if rrd else ""))  # flight's exit code

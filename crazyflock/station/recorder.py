@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from crazyflock._lazy import Lazy
+from crazyflock.console import say
 from crazyflock.station import safety as sf
 from crazyflock.station.flightlog import FlightLog
 
@@ -31,7 +32,7 @@ class Recorder:
         self.clock = clock
         self.t0 = clock.now()
         self.wall0 = time.monotonic()
-        self.out = out or (lambda s: print(s, flush=True))
+        self.out = out or say            # a closed stdout silences the echo, never the flight
         self.log = FlightLog(self.log_dir)
         self.events: list[dict] = []
         self.summary: dict = {}
