@@ -101,7 +101,12 @@ def start_server(*args, sigint_ignored=False):
 
 def stop_server(proc):
     proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=10)
+    try:
+        out, err = proc.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        proc.kill()                 # a failing test must not leave a server running
+        proc.communicate()
+        raise
     return proc.returncode, err
 
 
