@@ -223,16 +223,22 @@ def test_dry_run_rrd_holds_the_flight(completed):
         assert e in ents, (e, sorted(ents))
 
 
+def spawn_lockstep(path, log, cache) -> subprocess.Popen:
+    """`crazyflock fly PATH --dry-run --lockstep` as its own process (signals, pipes, exit codes),
+    stdout and stderr piped as text."""
+    return subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
+                             "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env(cache), cwd=ROOT)
+
+
 def test_sigint_mid_flight_lands_everyone(tmp_mod, model, cache):
     """A real SIGINT to a real process, in lockstep: the leader is slow (a ~16 s flock phase, cut
     short by the signal, so it costs nothing), and the signal goes once the flock rows are on disk,
     so neither a loaded machine nor a fast one can move it out of the flock phase."""
     path = test_flight(tmp_mod, model, name="sigint", leader={"speed": 0.2})
     log = tmp_mod / "log_sigint"
-    p = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
-                          "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(cache),
-                         cwd=ROOT)
+    p = spawn_lockstep(path, log, cache)
     out = []
     deadline = time.monotonic() + 120
     for line in p.stdout:
@@ -293,10 +299,7 @@ def test_a_closed_stdout_never_ends_the_flight(tmp_mod, model, cache):
     drone and exits 0 without a traceback (the echo was lost, the flight log has it all)."""
     path = test_flight(tmp_mod, model, name="pipe")
     log = tmp_mod / "log_pipe"
-    p = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
-                          "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(cache),
-                         cwd=ROOT)
+    p = spawn_lockstep(path, log, cache)
     for line in p.stdout:
         if "takeoff to" in line:
             break
@@ -312,10 +315,7 @@ def test_sigint_at_process_start_aborts(tmp_mod, model, cache):
     """A Ctrl-C 0.3 s after launch, while the imports still run, is not lost: nothing flies."""
     path = test_flight(tmp_mod, model, name="atstart")
     log = tmp_mod / "log_atstart"
-    p = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
-                          "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(cache),
-                         cwd=ROOT)
+    p = spawn_lockstep(path, log, cache)
     time.sleep(0.3)
     p.send_signal(signal.SIGINT)
     out, err = p.communicate(timeout=60)
@@ -522,10 +522,7 @@ def test_second_sigint_is_an_emergency_stop(tmp_mod, model, cache):
     line the flight prints, so the pace of the flight cannot move either out of its phase."""
     path = test_flight(tmp_mod, model, name="estop", land_s=20.0, safety={"landing_timeout_s": 30.0})
     log = tmp_mod / "log_estop"
-    p = subprocess.Popen([sys.executable, "-m", "crazyflock.cli", "fly", str(path), "--dry-run",
-                          "--lockstep", "--no-rerun-save", "--log-dir", str(log)],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(cache),
-                         cwd=ROOT)
+    p = spawn_lockstep(path, log, cache)
     out = []
     for line in p.stdout:
         out.append(line)
