@@ -161,6 +161,24 @@ def test_ctrl_c_stops_a_server_that_inherited_sigint_ignored():
     assert rc == 130 and "sitl stopped" in err and "Traceback" not in err
 
 
+def test_ctrl_c_while_the_server_starts_closes_what_was_started(monkeypatch, capsys):
+    """A Ctrl-C an instant after the ports are bound: the simulation stops, exit 130, no leftovers."""
+    import threading
+
+    from crazyflock.cli import main
+    from crazyflock.radio.udp import SitlServer
+
+    def interrupted(self):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(SitlServer, "start", interrupted)
+    before = set(threading.enumerate())
+    assert main(["sitl", "--n", "2", "--port", str(free_base_port(2))]) == 130
+    assert "sitl stopped" in capsys.readouterr().err
+    left = [t for t in threading.enumerate() if t not in before and t.is_alive()]
+    assert not left, left
+
+
 @pytest.mark.parametrize("content, field", [
     ("drones: 3\n", "drones"),
     ("drones:\n  - {uri: radio://0/80/2M/E7E7E7E7A1}\n", "drones[0].start"),

@@ -90,23 +90,32 @@ def run(args) -> int:
     starts = _starts(args)
     faults, targets = _faults(args, len(starts))
     radio = MockRadio(seed=args.seed)
-    for k, (uri, pos, yaw) in enumerate(starts):
-        radio.add_drone(uri, position=pos, yaw=yaw, faults=faults if k in targets else FaultConfig(),
-                        auto_arm=args.auto_arm)
-    server = _server(args, radio, starts)
-    code = 0
-    try:
+    server, code = None, 0
+    try:                    # from here on a Ctrl-C, however early, closes what was started
+        for k, (uri, pos, yaw) in enumerate(starts):
+            radio.add_drone(uri, position=pos, yaw=yaw,
+                            faults=faults if k in targets else FaultConfig(), auto_arm=args.auto_arm)
+        server = _bind(args, radio, starts)
+        server.start()
+        _announce(server, starts)
         _serve(args.duration)
     except KeyboardInterrupt:
         code = 130
     finally:
-        try:
-            server.close()
-            radio.close()
-        except KeyboardInterrupt:
-            pass
+        _close(server, radio)
     print("sitl stopped", file=sys.stderr, flush=True)
     return code
+
+
+def _close(server, radio) -> None:
+    """Stop serving and the simulation; a second Ctrl-C meanwhile does not cut it short."""
+    for part in (server, radio):
+        if part is None:
+            continue
+        try:
+            part.close()
+        except KeyboardInterrupt:
+            pass
 
 
 def _starts(args) -> list:
@@ -147,21 +156,21 @@ def _faults(args, n: int):
     return faults, targets
 
 
-def _server(args, radio, starts):
-    """The started UDP server, one port per drone, its addresses printed."""
+def _bind(args, radio, starts):
+    """The UDP server, one port per drone, bound (not yet serving): a busy port is a UserError."""
     from crazyflock.radio.udp import SitlServer
 
     try:
-        server = SitlServer(radio, host=args.host, base_port=args.port)
+        return SitlServer(radio, host=args.host, base_port=args.port)
     except OSError as exc:
-        radio.close()
         raise UserError(f"--port: cannot bind {args.host}:{args.port}..{args.port + len(starts) - 1}: "
                         f"{exc.strerror or exc}") from None
-    server.start()
+
+
+def _announce(server, starts) -> None:
     for (uri, pos, _), addr in zip(starts, server.addresses):
         print(f"{addr}  <- {uri}  start {list(pos)}", flush=True)
     print(f"serving {len(starts)} simulated Crazyflies; Ctrl-C to stop", flush=True)
-    return server
 
 
 def _serve(duration) -> None:
