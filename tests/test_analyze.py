@@ -196,7 +196,7 @@ def test_report_plot_and_replay(tmp_path, capsys):
     assert [line.split()[0] for line in lines[header + 1:header + 4]] == ["flock", "hover", "policy"]
     assert "min pair distance" in out and "min obstacle clearance" in out
     with Image.open(png) as im:
-        assert im.size[0] >= 1000 and len(set(im.convert("L").getdata())) > 20   # not blank
+        assert im.size[0] >= 1000 and len(np.unique(np.asarray(im.convert("L")))) > 20   # not blank
     assert {"/world/drones", "/world/leader", "/drones/speed", "/flight/phase"} <= rrd_entities(rrd)
 
 
