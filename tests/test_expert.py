@@ -203,16 +203,15 @@ def test_mae_is_measured_against_the_models_own_expert():
     assert other["mae"]["mean"] > 0.1
 
 
-def test_train_with_a_named_gain_set_labels_with_it_and_records_it(tmp_path, capsys):
+def test_train_with_a_named_gain_set_labels_with_it_and_records_it(tmp_path, train_here):
     """`crazyflock train --expert-gains soft`: the data's labels are the soft expert's, the
     folder records the set, and sim's MAE is then measured against it; a bad name is one line.
-    The training runs in this process (test_learn's _train_here), the bad name in a real one."""
+    The training runs in this process (the train_here fixture), the bad name in a real one."""
     import json
     import subprocess
     import sys
 
     pytest.importorskip("torch")
-    from test_learn import _train_here
 
     from crazyflock.control.expert import gain_set
     from crazyflock.learn.data import Dataset
@@ -222,7 +221,7 @@ def test_train_with_a_named_gain_set_labels_with_it_and_records_it(tmp_path, cap
             "1", "--hidden", "16", "--quiet", "--device", "cpu")
     out, data = tmp_path / "m", tmp_path / "d.npz"
     argv = [*tiny, "--out", str(out), "--data", str(data)]
-    assert _train_here(capsys, *argv, "--expert-gains", "soft") == 0
+    assert train_here(*argv, "--expert-gains", "soft") == 0
     meta = json.loads((out / "metadata.json").read_text())
     soft = gain_set("soft")
     assert meta["expert_gains"] == "soft" and meta["recipe"]["expert_gains"] == "soft"

@@ -120,27 +120,10 @@ def _cli(*args):
                           text=True, timeout=300)
 
 
-def _train_here(capsys, *args):
-    """`crazyflock train ARGS` in this process (no interpreter start, no second torch and numba
-    load); returns its exit code. Puts back what train sets process-wide for its own
-    determinism (torch's threads and deterministic-algorithms mode)."""
-    from crazyflock.cli import main
-
-    threads = torch.get_num_threads()
-    mode = (torch.are_deterministic_algorithms_enabled(),
-            torch.is_deterministic_algorithms_warn_only_enabled())
-    try:
-        return main(["train", *args])
-    finally:
-        torch.set_num_threads(threads)
-        torch.use_deterministic_algorithms(mode[0], warn_only=mode[1])
-        capsys.readouterr()
-
-
-def test_cli_train_writes_a_model_folder(tmp_path, capsys):
+def test_cli_train_writes_a_model_folder(tmp_path, train_here):
     """In this process; test_cli_train_is_reproducible runs the same command in a real one."""
     out = tmp_path / "tgnn_l2"
-    assert _train_here(capsys, "--model", "tgnn", "--L", "2", "--n", "4", "--steps", "30",
+    assert train_here("--model", "tgnn", "--L", "2", "--n", "4", "--steps", "30",
                        "--expert-episodes", "6", "--iterations", "1", "--episodes-per-iter", "6",
                        "--epochs", "2", "--dagger-epochs", "1", "--out", str(out), "--quiet",
                        "--threads", "1", "--hidden", "32") == 0
@@ -164,7 +147,7 @@ def _weights(folder):
     return torch.load(folder / "weights.pt", weights_only=True)
 
 
-def test_cli_train_is_reproducible(tmp_path, capsys):
+def test_cli_train_is_reproducible(tmp_path, train_here):
     """Same arguments and seed: bit-identical weights; another seed: other weights. The recipe,
     the device and the code's commit are recorded. Run a is a real process, b and c run in this
     one (after other tests' torch work): a == b also shows that nothing left in a process, nor
@@ -173,7 +156,7 @@ def test_cli_train_is_reproducible(tmp_path, capsys):
     assert r.returncode == 0, r.stderr
     runs = {"a": _weights(tmp_path / "a")}
     for name, seed in (("b", "0"), ("c", "1")):
-        assert _train_here(capsys, *TINY_TRAIN, "--seed", seed, "--out", str(tmp_path / name)) == 0
+        assert train_here(*TINY_TRAIN, "--seed", seed, "--out", str(tmp_path / name)) == 0
         runs[name] = _weights(tmp_path / name)
     assert runs["a"].keys() == runs["b"].keys()
     assert all(torch.equal(runs["a"][k], runs["b"][k]) for k in runs["a"])
@@ -202,31 +185,20 @@ def test_time_cap_is_reported_not_a_budget(tiny):
     assert rec["stop"] == "time cap" and rec["epochs"] == 1
 
 
-def _main_err(capsys, *args):
-    """`crazyflock ARGS` in this process (no second torch import): (exit code, stderr)."""
-    from crazyflock.cli import main
-
-    try:
-        code = main(list(args))
-    except SystemExit as exc:               # argparse's own errors exit like the command would
-        code = exc.code
-    return code, capsys.readouterr().err
-
-
-def test_cli_train_device(tmp_path, capsys):
+def test_cli_train_device(tmp_path, cli_here):
     if torch.cuda.is_available():
         pytest.skip("this machine has a GPU: --device cuda would train")
-    code, err = _main_err(capsys, "train", *TINY_TRAIN, "--device", "cuda", "--out", str(tmp_path / "x"))
+    code, err = cli_here("train", *TINY_TRAIN, "--device", "cuda", "--out", str(tmp_path / "x"))
     assert code == 2 and "--device: cuda requested" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x").exists()
 
 
-def test_cli_train_bad_arguments(tmp_path, capsys):
+def test_cli_train_bad_arguments(tmp_path, cli_here):
     r = _cli("train", "--model", "stgnn", "--L", "0", "--out", str(tmp_path / "x"))   # a real process
     assert r.returncode == 2 and "--L" in r.stderr and "Traceback" not in r.stderr
     for argv, msg in ((["--model", "gcn"], "invalid choice: 'gcn'"),
                       (["--model", "stgnn", "--hidden", "30"], "--hidden: expected a multiple of 4"),
                       (["--model", "stgnn", "--max-minutes", "0"], "--max-minutes: expected > 0")):
-        code, err = _main_err(capsys, "train", *argv, "--out", str(tmp_path / "x"))
+        code, err = cli_here("train", *argv, "--out", str(tmp_path / "x"))
         assert code == 2 and msg in err and len(err.strip().splitlines()) == 1, (argv, err)
     assert not (tmp_path / "x").exists()                    # refused before anything is written

@@ -42,14 +42,6 @@ def _cli(*args):
                           text=True, timeout=300)
 
 
-def _here(capsys, *args):
-    """`crazyflock train ARGS` in this process (no interpreter, torch or numba start-up): the
-    runs that compare with `trained`'s real process, or that are not about the process."""
-    from test_learn import _train_here
-
-    return _train_here(capsys, *args)
-
-
 def _weights(folder):
     return torch.load(folder / "weights.pt", weights_only=True)
 
@@ -138,12 +130,12 @@ def test_one_size_through_the_mix_is_the_one_size_training(two):
     assert meta_a["training_scenario"]["sizes"] == [4] and meta_a["dataset"] == meta_b["dataset"]
 
 
-def test_cli_two_sizes_records_both_and_is_reproducible(trained, tmp_path, capsys):
+def test_cli_two_sizes_records_both_and_is_reproducible(trained, tmp_path, train_here):
     """Two sizes through the CLI: the recipe, the scenario record, the data and every DAgger
     iteration name both; the same arguments again (expert data from the --data cache, which
     holds both sizes; in this process, `trained` in a real one) give identical weights."""
     a, cache = trained
-    assert _here(capsys, *TWO_SIZES, "--out", str(tmp_path / "b"), "--data", str(cache)) == 0
+    assert train_here(*TWO_SIZES, "--out", str(tmp_path / "b"), "--data", str(cache)) == 0
     assert _equal(_weights(a), _weights(tmp_path / "b"))
     assert "expert.npz (12 episodes" in (tmp_path / "b" / "train.log").read_text()
     meta = json.loads((a / "metadata.json").read_text())
@@ -156,36 +148,26 @@ def test_cli_two_sizes_records_both_and_is_reproducible(trained, tmp_path, capsy
     assert Mix.load(cache).sizes == [4, 6]
 
 
-def test_cli_init_starts_from_the_given_weights(trained, tmp_path, capsys):
+def test_cli_init_starts_from_the_given_weights(trained, tmp_path, train_here):
     """--init with 0 epochs and 0 iterations writes the init's weights; the metadata names the
     folder and its weights' sha256; a DAgger refit on another size keeps the normalization.
     Both runs in this process (`trained` ran in a real one)."""
     base, _ = trained
-    assert _here(capsys, *TWO_SIZES, "--out", str(tmp_path / "same"), "--init", str(base),
+    assert train_here(*TWO_SIZES, "--out", str(tmp_path / "same"), "--init", str(base),
                  "--epochs", "0", "--iterations", "0") == 0
     assert _equal(_weights(base), _weights(tmp_path / "same"))
     meta = json.loads((tmp_path / "same" / "metadata.json").read_text())
     assert meta["init"]["folder"] == str(base) and meta["recipe"]["init"] == str(base)
     assert meta["init"]["weights_sha256"] == hashlib.sha256((base / "weights.pt").read_bytes()).hexdigest()
     assert [f["stop"] for f in meta["fits"]] == ["no epochs"] and np.isfinite(meta["validation_loss"])
-    assert _here(capsys, *TWO_SIZES[:4], "--n", "8", *TWO_SIZES[7:], "--out", str(tmp_path / "tuned"),
+    assert train_here(*TWO_SIZES[:4], "--n", "8", *TWO_SIZES[7:], "--out", str(tmp_path / "tuned"),
                  "--init", str(base), "--epochs", "0", "--expert-episodes", "6") == 0
     w0, w1 = _weights(base), _weights(tmp_path / "tuned")
     assert all(torch.equal(w0[k], w1[k]) for k in ("obs_mean", "obs_std", "u_scale"))
     assert not _equal(w0, w1)
 
 
-def _main_err(capsys, *args):
-    from crazyflock.cli import main
-
-    try:
-        code = main(["train", *args])
-    except SystemExit as exc:
-        code = exc.code
-    return code, capsys.readouterr().err
-
-
-def test_cli_refuses_bad_sizes_and_mismatched_init(tmp_path, capsys):
+def test_cli_refuses_bad_sizes_and_mismatched_init(tmp_path, cli_here):
     init = tmp_path / "init"
     model = build("stgnn", 1, hidden=16)
     from crazyflock.learn import checkpoint
@@ -202,6 +184,6 @@ def test_cli_refuses_bad_sizes_and_mismatched_init(tmp_path, capsys):
             (["--model", "stgnn", "--epochs", "0"], "--epochs: expected >= 1 (0 only with --init)"),
             (["--model", "stgnn", "--n", "20", "20"], "--n: each size once"),
             (["--model", "stgnn", "--n", "20", "50", "--expert-episodes", "8"], "12 for --n 20 50")):
-        code, err = _main_err(capsys, *argv, *tiny)
+        code, err = cli_here("train", *argv, *tiny)
         assert code == 2 and msg in err and len(err.strip().splitlines()) == 1, (argv, err)
     assert not (tmp_path / "x").exists()
