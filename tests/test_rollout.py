@@ -243,7 +243,8 @@ def test_bench_sim_policy_smoke():
         pytest.skip("models/stgnn_l3.onnx not shipped")
     r = subprocess.run([sys.executable, str(root / "tools" / "bench_sim.py"), "--policy", "--sizes",
                         "6", "--trials", "1", "--steps", "5", "--repeat", "1", "--onnx-only",
-                        "--threads", "1", "2", "--before", "HEAD"],
+                        "--threads", "1", "2", "--before", "HEAD", "--baseline-model",
+                        str(root / "models" / "stgnn_l1")],
                        capture_output=True, text=True, timeout=300,
                        env=dict(os.environ, NUMBA_DISABLE_JIT="1"))
     assert r.returncode == 0, r.stderr
@@ -253,3 +254,10 @@ def test_bench_sim_policy_smoke():
         assert row[6] == row[10] == "ort" and float(row[3]) > 0 and float(row[7]) > 0
         assert row[-1].endswith("x") and row[-2].endswith("x")
     assert "GEMM bound (stgnn_l3.onnx)" in r.stdout and "baseline: git HEAD" in r.stdout
+    assert "flying stgnn_l1" in r.stdout
+    r = subprocess.run([sys.executable, str(root / "tools" / "bench_sim.py"), "--policy", "--sizes",
+                        "6", "--trials", "1", "--steps", "5", "--repeat", "1", "--onnx-only",
+                        "--before", "HEAD", "--baseline-model", str(root / "models" / "nope")],
+                       capture_output=True, text=True, timeout=300,
+                       env=dict(os.environ, NUMBA_DISABLE_JIT="1"))
+    assert r.returncode != 0 and "nope.onnx" in r.stderr      # the baseline flies the model named

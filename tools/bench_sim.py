@@ -17,8 +17,9 @@ the steadier figure; it does not count a second thread's gain); the best of --re
 cell runs in its own process, this checkout's with ONNX Runtime on each of --threads threads
 ($CRAZYFLOCK_ORT_THREADS). Every cell also runs on the baseline -- the code of git revision
 --before (default BASELINE, the commit issue 11 was filed against: "today"), extracted with
-`git archive` and imported instead of this checkout, at its defaults (1 thread) -- interleaved
-cell by cell so that both see the same machine load, and the ratio is printed. First it prints
+`git archive` and imported instead of this checkout, at its defaults (1 thread), flying the same
+model or --baseline-model's -- interleaved cell by cell so that both see the same machine load,
+and the ratio is printed. First it prints
 the GEMM bound of the .onnx graph (tools/profile_policy.py --flops): the robot-steps per CPU
 second one core could reach if the policy were only its GEMMs.
 """
@@ -132,6 +133,9 @@ def gemm_bound(onnx_path: Path, n: int, trials: int) -> str:
 def bench_policies(args) -> None:
     folder = Path(args.model)
     specs = [str(folder), str(folder.with_suffix(".onnx"))][1 if args.onnx_only else 0:]
+    base = Path(args.baseline_model or folder)
+    base_specs = dict(zip([str(folder), str(folder.with_suffix(".onnx"))],
+                          [str(base), str(base.with_suffix(".onnx"))]))
     before_rev = None if args.before.lower() == "none" else args.before
     print(f"learned policies: {args.trials} trials x {args.steps} ticks per cell, seed 0, best of "
           f"{args.repeat} runs per cell, load average {os.getloadavg()[0]:.2f} at start")
@@ -143,7 +147,8 @@ def bench_policies(args) -> None:
         before = checkout(before_rev, Path(tmp)) if before_rev else None
         head = f"{'policy':<18}{'N':>4}{'thr':>4}{'wall':>10}{'cpu':>10}{'C':>6}  {'backend':<8}"
         if before:
-            print(f"baseline: git {before_rev} (1 thread), side by side; ratio = this / baseline")
+            print(f"baseline: git {before_rev} (1 thread) flying {base.name}, side by side; "
+                  "ratio = this / baseline")
             head += f"{'baseline':>10}{'cpu':>10}{'C':>6}  {'backend':<8}{'wall':>7}{'cpu':>7}"
         print(head)
         for n in args.sizes:
@@ -151,7 +156,7 @@ def bench_policies(args) -> None:
                 olds, news = [], {t: [] for t in args.threads}
                 for _ in range(args.repeat):              # alternate: all see the same load
                     if before:
-                        olds.append(run_cell(spec, n, args.trials, args.steps, before))
+                        olds.append(run_cell(base_specs[spec], n, args.trials, args.steps, before))
                     for t in args.threads:
                         news[t].append(run_cell(spec, n, args.trials, args.steps, None, t))
                 old = best_of(olds) if before else None
@@ -215,6 +220,10 @@ def main() -> None:
     ap.add_argument("--before", default=BASELINE, metavar="REV",
                     help=f"run every policy cell on the code of this git revision too (default "
                          f"{BASELINE}, issue 11's baseline; 'none': skip)")
+    ap.add_argument("--baseline-model", default=None, metavar="FOLDER",
+                    help="the model the baseline cells fly (default: --model, so that the ratio "
+                         "is the code's alone; models/stgnn_l3: today's learned policy on today's "
+                         "code, against a different --model on this code)")
     ap.add_argument("--threads", type=int, nargs="+", default=[1],
                     help="ONNX Runtime threads of this checkout's cells, one row each (default 1)")
     args = ap.parse_args()
