@@ -131,9 +131,9 @@ def gemm_bound(onnx_path: Path, n: int, trials: int) -> str:
 
 
 def bench_policies(args) -> None:
-    folder = Path(args.model)
+    folder = Path(args.model).resolve()         # cells run in the checkout they import
     specs = [str(folder), str(folder.with_suffix(".onnx"))][1 if args.onnx_only else 0:]
-    base = Path(args.baseline_model or folder)
+    base = Path(args.baseline_model).resolve() if args.baseline_model else folder
     base_specs = dict(zip([str(folder), str(folder.with_suffix(".onnx"))],
                           [str(base), str(base.with_suffix(".onnx"))]))
     before_rev = None if args.before.lower() == "none" else args.before
@@ -145,7 +145,8 @@ def bench_policies(args) -> None:
         print(gemm_bound(folder.with_suffix(".onnx"), args.sizes[0], args.trials))
     with tempfile.TemporaryDirectory() as tmp:
         before = checkout(before_rev, Path(tmp)) if before_rev else None
-        head = f"{'policy':<18}{'N':>4}{'thr':>4}{'wall':>10}{'cpu':>10}{'C':>6}  {'backend':<8}"
+        width = max(18, *(len(Path(spec).name) + 2 for spec in specs))
+        head = f"{'policy':<{width}}{'N':>4}{'thr':>4}{'wall':>10}{'cpu':>10}{'C':>6}  {'backend':<8}"
         if before:
             print(f"baseline: git {before_rev} (1 thread) flying {base.name}, side by side; "
                   "ratio = this / baseline")
@@ -161,12 +162,12 @@ def bench_policies(args) -> None:
                         news[t].append(run_cell(spec, n, args.trials, args.steps, None, t))
                 old = best_of(olds) if before else None
                 for t in args.threads:
-                    print(cell_line(spec, n, t, best_of(news[t]), old), flush=True)
+                    print(cell_line(spec, n, t, best_of(news[t]), old, width), flush=True)
     print(f"load average at end {os.getloadavg()[0]:.2f}")
 
 
-def cell_line(spec: str, n: int, threads: int, new: dict, old: dict | None) -> str:
-    line = (f"{Path(spec).name:<18}{n:>4}{threads:>4}{new['rate']:>10.3g}{new['cpu_rate']:>10.3g}"
+def cell_line(spec: str, n: int, threads: int, new: dict, old: dict | None, width: int) -> str:
+    line = (f"{Path(spec).name:<{width}}{n:>4}{threads:>4}{new['rate']:>10.3g}{new['cpu_rate']:>10.3g}"
             f"{new['completion']:>6.2f}  {new['backend']:<8}")
     if old is not None:
         line += (f"{old['rate']:>10.3g}{old['cpu_rate']:>10.3g}{old['completion']:>6.2f}  "
