@@ -47,3 +47,17 @@ def test_generalizing_stgnn_l3_records_its_sizes_and_init_and_flies_fifty():
                      seed=7, progress=False)
     s = res.summary()
     assert s["completion_rate"] == 1.0 and s["dmin"]["mean"] > scenario.min_dist
+
+
+def test_hidden_64_generalizing_stgnn_l3_records_its_recipe_and_flies_a_hundred():
+    """models/stgnn_l3_general_h64: hidden 64, trained on N = 20 / 50 / 100 from an init its
+    metadata names by sha256, and a seeded N = 100 swarm flies its export without collision."""
+    model, meta = checkpoint.load(MODELS / "stgnn_l3_general_h64")
+    assert model.kind == "stgnn" and model.L == 3 and meta["architecture"]["hidden"] == 64
+    assert meta["training_scenario"]["sizes"] == [20, 50, 100] and meta["expert_gains"] == "soft"
+    assert len(meta["init"]["weights_sha256"]) == 64
+    scenario = training_scenario(100, steps=200)
+    res = run_trials(scenario, make_controller(str(MODELS / "stgnn_l3_general_h64.onnx")), trials=2,
+                     seed=7, progress=False)
+    s = res.summary()
+    assert s["completion_rate"] == 1.0 and s["dmin"]["mean"] > scenario.min_dist
