@@ -19,9 +19,9 @@ cell runs in its own process, this checkout's with ONNX Runtime on each of --thr
 --before (default BASELINE, the commit issue 11 was filed against: "today"), extracted with
 `git archive` and imported instead of this checkout, at its defaults (1 thread), flying the same
 model or --baseline-model's -- interleaved cell by cell so that both see the same machine load,
-and the ratio is printed. First it prints
-the GEMM bound of the .onnx graph (tools/profile_policy.py --flops): the robot-steps per CPU
-second one core could reach if the policy were only its GEMMs.
+and the ratio is printed. First it prints the GEMM bound of the .onnx graph
+(tools/profile_policy.py --flops): the robot-steps per CPU second one core could reach if the
+policy were only its GEMMs.
 """
 
 from __future__ import annotations

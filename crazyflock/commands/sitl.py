@@ -108,7 +108,7 @@ def run(args) -> int:
 
 
 def _close(server, radio) -> None:
-    """Stop serving and the simulation; a second Ctrl-C meanwhile does not cut it short."""
+    """Stop serving, then the simulation: a second Ctrl-C while one closes still closes the other."""
     for part in (server, radio):
         if part is None:
             continue
