@@ -168,32 +168,31 @@ def lost_obstacles(log: FlightLogData, k: int) -> np.ndarray:
 def logged_gains(log: FlightLogData):
     """The expert gains the flown model was trained against, as the station recorded them in
     summary.json's metrics (`expert_gains`); the class default for a log that records none."""
-    from crazyflock.control.expert import ExpertGains
+    from crazyflock.control.expert import ExpertGains, gains_from_record
 
-    rec = (log.summary.get("metrics") or {}).get("expert_gains")
     try:
-        return ExpertGains(**{k: float(rec[k]) for k in ("ca", "cb", "cg", "c1")})
-    except (KeyError, TypeError, ValueError):
+        return gains_from_record((log.summary.get("metrics") or {}).get("expert_gains"))
+    except ValueError:
         return ExpertGains()
 
 
 def gains_record(gains) -> dict:
     """What summary.json and the metrics say of the expert the MAE is measured against."""
-    from crazyflock.control.expert import gain_set_name
+    from crazyflock.control.expert import gain_set_name, gains_to_record
 
-    return {"name": gain_set_name(gains), **{k: getattr(gains, k) for k in ("ca", "cb", "cg", "c1")}}
+    return {"name": gain_set_name(gains), **gains_to_record(gains)}
 
 
 def phase_metrics(log: FlightLogData) -> dict:
     """{phase: {ticks, duration_s, completion, mae, v, tau, dmin}} for each policy phase flown
     and for all of them together ("policy"), in the policy frame like the paper; MAE against the
     expert the model was trained against (`logged_gains`)."""
-    out = {}
+    out, gains = {}, logged_gains(log)
     groups = [(p, log.phase == p) for p in POLICY_PHASES if (log.phase == p).any()]
     if len(groups) > 1:
         groups.append(("policy", np.isin(log.phase, POLICY_PHASES)))
     for name, mask in groups:
-        out[name] = metrics_over(log, np.flatnonzero(mask), logged_gains(log))
+        out[name] = metrics_over(log, np.flatnonzero(mask), gains)
     return out
 
 

@@ -83,6 +83,22 @@ def gain_set_name(gains: ExpertGains) -> str | None:
     return next((k for k, g in GAIN_SETS.items() if g == gains), None)
 
 
+GAIN_FIELDS = ("ca", "cb", "cg", "c1")
+
+
+def gains_to_record(gains: ExpertGains) -> dict:
+    """{ca, cb, cg, c1} as plain floats: what datasets, metadata.json and summary.json record."""
+    return {k: float(getattr(gains, k)) for k in GAIN_FIELDS}
+
+
+def gains_from_record(rec) -> ExpertGains:
+    """The gains of a {ca, cb, cg, c1} record; ValueError when `rec` is not one."""
+    try:
+        return ExpertGains(**{k: float(rec[k]) for k in GAIN_FIELDS})
+    except (KeyError, TypeError, ValueError):
+        raise ValueError(f"expert gains {rec!r}: expected ca, cb, cg, c1") from None
+
+
 def trained_gains(metadata: dict | None) -> ExpertGains:
     """The gains that labelled a model's training data, from its metadata (metadata.json's
     `expert`, or an ONNX file's `source.expert`): its MAE is measured against that expert. A
@@ -93,9 +109,9 @@ def trained_gains(metadata: dict | None) -> ExpertGains:
     if not rec:
         return ExpertGains()
     try:
-        return ExpertGains(**{k: float(rec[k]) for k in ("ca", "cb", "cg", "c1")})
-    except (KeyError, TypeError, ValueError):
-        raise UserError(f"model metadata: expert gains {rec!r}: expected ca, cb, cg, c1") from None
+        return gains_from_record(rec)
+    except ValueError as exc:
+        raise UserError(f"model metadata: {exc}") from None
 
 
 def saturation(u_raw, alive, umax: float) -> tuple[int, int]:

@@ -14,12 +14,12 @@ training on several (`crazyflock train --n 20 50 100`), and fitting draws batche
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from crazyflock.control.expert import ExpertGains
+from crazyflock.control.expert import ExpertGains, gains_to_record
 from crazyflock.errors import UserError
 from crazyflock.observe import neighbours, observe
 from crazyflock.rollout import rollout
@@ -31,7 +31,7 @@ ARRAYS = ("X", "adj", "U", "alive", "source", "beta")
 
 def expert_record(gains: ExpertGains = ExpertGains()) -> dict:
     """The expert's gains (labels change with them: a cached dataset must match)."""
-    return {k: float(v) for k, v in asdict(gains).items()}
+    return gains_to_record(gains)
 
 
 def scenario_record(scenario) -> dict:
