@@ -254,8 +254,11 @@ class LocalStudy:
         import threading
 
         self.args, self.todo, self.gains = args, todo, gains
+        # --resume: the trainings already done, read once (their seeds need no expert data)
+        self.kept = [(args.resume and finished_training(j)) or None for j in todo]
         self.data = {}
-        for s in sorted({j["seed"] for j in todo if self._will_train(j)}):  # not for cells only
+        trains = [j for j, kept in zip(todo, self.kept) if not (kept or args.evaluate_only)]
+        for s in sorted({j["seed"] for j in trains}):          # not for cells only
             self.data[s] = (Path(args.data.format(seed=s)) if args.data else
                             ROOT / "data" / f"expert_{gains}_seed{s}.npz")
             build_data(self.data[s], args.extra, s)
@@ -268,11 +271,6 @@ class LocalStudy:
         # spawn: a forked child of a process whose numba / torch threads already run can die
         self.pool = ProcessPoolExecutor(max_workers=max(args.jobs, 1),
                                         mp_context=multiprocessing.get_context("spawn"))
-
-    def _will_train(self, job) -> bool:
-        """Not --evaluate-only / --report-only, and not a finished training that --resume keeps."""
-        a = self.args
-        return not a.evaluate_only and not (a.resume and finished_training(job))
 
     def _put(self, priority: int, task) -> None:
         self.work.put((priority, next(self.order), task))
@@ -300,7 +298,7 @@ class LocalStudy:
 
     def _train(self, i, job) -> None:
         a = self.args
-        rec = (a.resume and finished_training(job)) or (
+        rec = self.kept[i] or (
             untrained(job) if a.evaluate_only else train_job(job, str(self.data[job["seed"]])))
         with self.lock:
             self.recs[i] = rec
