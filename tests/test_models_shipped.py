@@ -24,13 +24,18 @@ def test_shipped_model_loads_with_its_metadata(name):
     json.dumps(meta)
 
 
-def test_shipped_stgnn_l3_flies_a_seeded_episode_without_collision():
-    scenario = training_scenario(20, steps=400)
-    res = run_trials(scenario, make_controller(str(MODELS / "stgnn_l3")), trials=2, seed=123,
+def fly(spec: str, n: int, steps: int, seed: int) -> tuple[dict, float]:
+    """(summary, collision distance) of two seeded `crazyflock sim`-style trials of MODELS/spec."""
+    scenario = training_scenario(n, steps=steps)
+    res = run_trials(scenario, make_controller(str(MODELS / spec)), trials=2, seed=seed,
                      progress=False)
-    s = res.summary()
+    return res.summary(), scenario.min_dist
+
+
+def test_shipped_stgnn_l3_flies_a_seeded_episode_without_collision():
+    s, min_dist = fly("stgnn_l3", 20, steps=400, seed=123)
     assert s["completion_rate"] == 1.0
-    assert s["mae"]["mean"] is not None and s["dmin"]["mean"] > scenario.min_dist
+    assert s["mae"]["mean"] is not None and s["dmin"]["mean"] > min_dist
 
 
 def test_generalizing_stgnn_l3_records_its_sizes_and_init_and_flies_fifty():
@@ -42,11 +47,8 @@ def test_generalizing_stgnn_l3_records_its_sizes_and_init_and_flies_fifty():
     assert model.kind == "stgnn" and model.L == 3 and meta["training_scenario"]["sizes"] == [20, 50, 100]
     init = MODELS / "experiments" / "stgnn_l3_study_seed0" / "weights.pt"
     assert meta["init"]["weights_sha256"] == hashlib.sha256(init.read_bytes()).hexdigest()
-    scenario = training_scenario(50, steps=300)
-    res = run_trials(scenario, make_controller(str(MODELS / "stgnn_l3_general.onnx")), trials=2,
-                     seed=7, progress=False)
-    s = res.summary()
-    assert s["completion_rate"] == 1.0 and s["dmin"]["mean"] > scenario.min_dist
+    s, min_dist = fly("stgnn_l3_general.onnx", 50, steps=300, seed=7)
+    assert s["completion_rate"] == 1.0 and s["dmin"]["mean"] > min_dist
 
 
 def test_hidden_64_generalizing_stgnn_l3_records_its_recipe_and_flies_a_hundred():
@@ -56,8 +58,5 @@ def test_hidden_64_generalizing_stgnn_l3_records_its_recipe_and_flies_a_hundred(
     assert model.kind == "stgnn" and model.L == 3 and meta["architecture"]["hidden"] == 64
     assert meta["training_scenario"]["sizes"] == [20, 50, 100] and meta["expert_gains"] == "soft"
     assert len(meta["init"]["weights_sha256"]) == 64
-    scenario = training_scenario(100, steps=200)
-    res = run_trials(scenario, make_controller(str(MODELS / "stgnn_l3_general_h64.onnx")), trials=2,
-                     seed=7, progress=False)
-    s = res.summary()
-    assert s["completion_rate"] == 1.0 and s["dmin"]["mean"] > scenario.min_dist
+    s, min_dist = fly("stgnn_l3_general_h64.onnx", 100, steps=200, seed=7)
+    assert s["completion_rate"] == 1.0 and s["dmin"]["mean"] > min_dist

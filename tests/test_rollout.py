@@ -241,12 +241,14 @@ def test_bench_sim_policy_smoke():
     root = Path(__file__).resolve().parents[1]
     if not (root / "models" / "stgnn_l3.onnx").is_file():
         pytest.skip("models/stgnn_l3.onnx not shipped")
-    r = subprocess.run([sys.executable, str(root / "tools" / "bench_sim.py"), "--policy", "--sizes",
-                        "6", "--trials", "1", "--steps", "5", "--repeat", "1", "--onnx-only",
-                        "--threads", "1", "2", "--before", "HEAD", "--baseline-model",
-                        str(root / "models" / "stgnn_l1")],
-                       capture_output=True, text=True, timeout=300,
-                       env=dict(os.environ, NUMBA_DISABLE_JIT="1"))
+    def bench(*args):
+        return subprocess.run([sys.executable, str(root / "tools" / "bench_sim.py"), "--policy",
+                               "--sizes", "6", "--trials", "1", "--steps", "5", "--repeat", "1",
+                               "--onnx-only", "--before", "HEAD", *args],
+                              capture_output=True, text=True, timeout=300,
+                              env=dict(os.environ, NUMBA_DISABLE_JIT="1"))
+
+    r = bench("--threads", "1", "2", "--baseline-model", str(root / "models" / "stgnn_l1"))
     assert r.returncode == 0, r.stderr
     rows = [line.split() for line in r.stdout.splitlines() if line.startswith("stgnn_l3.onnx")]
     assert [row[:3] for row in rows] == [["stgnn_l3.onnx", "6", "1"], ["stgnn_l3.onnx", "6", "2"]]
@@ -255,9 +257,5 @@ def test_bench_sim_policy_smoke():
         assert row[-1].endswith("x") and row[-2].endswith("x")
     assert "GEMM bound (stgnn_l3.onnx)" in r.stdout and "baseline: git HEAD" in r.stdout
     assert "flying stgnn_l1" in r.stdout
-    r = subprocess.run([sys.executable, str(root / "tools" / "bench_sim.py"), "--policy", "--sizes",
-                        "6", "--trials", "1", "--steps", "5", "--repeat", "1", "--onnx-only",
-                        "--before", "HEAD", "--baseline-model", str(root / "models" / "nope")],
-                       capture_output=True, text=True, timeout=300,
-                       env=dict(os.environ, NUMBA_DISABLE_JIT="1"))
+    r = bench("--baseline-model", str(root / "models" / "nope"))
     assert r.returncode != 0 and "nope.onnx" in r.stderr      # the baseline flies the model named
