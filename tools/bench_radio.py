@@ -138,16 +138,17 @@ def stream(swarm, radio, uris, seconds, rate):
     return res, proc_pct, sim_pct, span
 
 
-def link_times(uris, repeat):
+def link_times(uris, repeat, scratch):
     """Seconds to open the links (and until every param is read), with an empty TOC cache and then
     with the cache it filled: a list of dicts (LINK_KEYS), one per repetition, and that cache. One
-    untimed open first, so cflib's and the mock's first-use costs are not in the first figure."""
-    swarm = open_swarm(uris, tempfile.mkdtemp(prefix="bench_radio_toc_"))[0]
+    untimed open first, so cflib's and the mock's first-use costs are not in the first figure.
+    The caches are folders under `scratch`, which the caller removes."""
+    swarm = open_swarm(uris, tempfile.mkdtemp(dir=scratch))[0]
     swarm.close_links()
     time.sleep(0.2)
     runs = []
     for _ in range(repeat):       # median of a few: the machine is shared
-        cache = tempfile.mkdtemp(prefix="bench_radio_toc_")
+        cache = tempfile.mkdtemp(dir=scratch)
         row = {}
         for kind in ("cold", "warm"):
             swarm, row[kind + "_open"], row[kind + "_full"], row[kind + "_cpu"] = open_swarm(uris, cache)
@@ -170,9 +171,10 @@ def print_link_times(label, n, repeat, m):
 
 
 def bench(label, radio, uris, args):
-    runs, cache = link_times(uris, args.repeat)
-    print_link_times(label, len(uris), args.repeat, median_times(runs))
-    swarm = open_swarm(uris, cache)[0]
+    with tempfile.TemporaryDirectory(prefix="bench_radio_toc_") as scratch:
+        runs, cache = link_times(uris, args.repeat, scratch)
+        print_link_times(label, len(uris), args.repeat, median_times(runs))
+        swarm = open_swarm(uris, cache)[0]
     res, proc_pct, sim_pct, span = stream(swarm, radio, uris, args.seconds, args.rate)
     swarm.close_links()
     print(f"  streaming {span:.1f} s: 6-float log @10 ms + velocity setpoints @{args.rate:g} Hz")
@@ -266,12 +268,14 @@ def links_only(args):
     """Child of --baseline: link-opening runs of each transport as one JSON line."""
     out = {}
     radio = make_radio(args.n).install()
-    out["in-process driver"] = link_times(radio.uris(), args.repeat)[0]
+    with tempfile.TemporaryDirectory(prefix="bench_radio_toc_") as scratch:
+        out["in-process driver"] = link_times(radio.uris(), args.repeat, scratch)[0]
     radio.close()
     if not args.no_udp:
         radio = make_radio(args.n)
         server = SitlServer(radio, base_port=free_base_port(args.n)).start()
-        out["UDP SITL"] = link_times(server.addresses, args.repeat)[0]
+        with tempfile.TemporaryDirectory(prefix="bench_radio_toc_") as scratch:
+            out["UDP SITL"] = link_times(server.addresses, args.repeat, scratch)[0]
         server.close()
         radio.close()
     print("LINKS " + json.dumps(out))
