@@ -88,6 +88,22 @@ def test_dagger_tiny(tiny):
     assert len(meta["fits"]) == 3 and meta["epochs"] == 6
 
 
+def test_metadata_names_the_commit_the_training_started_on(tiny, monkeypatch):
+    """A commit landing while a training runs does not change the code it runs (imported at the
+    start): metadata.json must name the commit of the start."""
+    import crazyflock.learn.dagger as dagger
+
+    commits = iter(["c0", "c1", "c2", "c3"])
+    monkeypatch.setattr(dagger, "git_state", lambda folder=None: {"commit": next(commits),
+                                                                  "dirty": False})
+    scenario, data = tiny
+    fast = FitConfig(epochs=1, stride=4, batch=16)
+    cfg = DaggerConfig(expert_episodes=6, iterations=1, episodes_per_iter=2, fit0=fast, fit_k=fast)
+    _, meta = train_policy("tgnn", 1, scenario, cfg, data=data, log=lambda m: None,
+                           progress=False, hidden=16)
+    assert meta["git"] == {"commit": "c0", "dirty": False} and meta["git_commit"] == "c0"
+
+
 def test_mixture_rollout_flies_the_learner_and_labels_with_the_expert(tiny):
     scenario, expert = tiny
     model = build("tgnn", 1, hidden=16)

@@ -137,9 +137,10 @@ def git_state(folder: Path | None = None) -> dict:
         return dict(commit=None, dirty=None)
 
 
-def git_commit(folder: Path | None = None) -> str | None:
-    """HEAD, with "+dirty" when crazyflock/ has uncommitted changes (None outside git)."""
-    g = git_state(folder)
+def git_commit(folder: Path | None = None, state: dict | None = None) -> str | None:
+    """HEAD, with "+dirty" when crazyflock/ has uncommitted changes (None outside git); of
+    `state` (a `git_state()` taken earlier) when given."""
+    g = state if state is not None else git_state(folder)
     return None if g["commit"] is None else g["commit"] + ("+dirty" if g["dirty"] else "")
 
 
@@ -154,6 +155,7 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
     cfg.fit0.epochs = 0 then skips the expert fit).
     Returns (model on CPU, metadata dict for checkpoint.save)."""
     t0 = time.perf_counter()
+    code = git_state()    # the code that runs is what was imported now, whatever is committed later
     dev = resolve_device(device)
     torch.manual_seed(cfg.seed)
     gains = gain_set(cfg.expert_gains)
@@ -227,7 +229,7 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
                 validation_loss_units="MSE of u / (expert u std per axis)",
                 fits=[{k: v for k, v in f.items() if k != "config"} for f in fits],
                 dagger=dagger, config=asdict(cfg), train_seconds=seconds,
-                torch=torch.__version__, git_commit=git_commit(), git=git_state(),
+                torch=torch.__version__, git_commit=git_commit(state=code), git=code,
                 u_scale=model.u_scale.tolist(), seed=cfg.seed,
                 parameters=int(sum(p.numel() for p in model.parameters())))
     return model, meta
