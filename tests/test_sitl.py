@@ -168,7 +168,7 @@ def test_ctrl_c_while_the_server_starts_closes_what_was_started(monkeypatch, cap
     from crazyflock.cli import main
     from crazyflock.radio.udp import SitlServer
 
-    def interrupted(self):
+    def interrupted(self, radio=None):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(SitlServer, "start", interrupted)
@@ -177,6 +177,30 @@ def test_ctrl_c_while_the_server_starts_closes_what_was_started(monkeypatch, cap
     assert "sitl stopped" in capsys.readouterr().err
     left = [t for t in threading.enumerate() if t not in before and t.is_alive()]
     assert not left, left
+
+
+def test_busy_port_fails_before_the_simulation_is_built(monkeypatch, capsys):
+    """Another server on the ports: one line naming --port and the ports, exit 2, and no mock
+    radio built first (its numba warm-up is most of a start)."""
+    import socket
+
+    from crazyflock.cli import main
+    from crazyflock.radio import MockRadio
+
+    built = []
+    real_init = MockRadio.__init__
+    monkeypatch.setattr(MockRadio, "__init__",
+                        lambda self, *a, **k: built.append(a) or real_init(self, *a, **k))
+    base = free_base_port(3)
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", base + 2))
+    try:                          # --duration: should the ports bind anyway, the test still ends
+        assert main(["sitl", "--n", "3", "--port", str(base), "--duration", "0.5"]) == 2
+    finally:
+        taken.close()
+    err = capsys.readouterr().err
+    assert f"--port: cannot bind 127.0.0.1:{base}..{base + 2}" in err and "Traceback" not in err
+    assert built == []
 
 
 @pytest.mark.parametrize("content, field", [

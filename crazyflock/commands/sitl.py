@@ -80,7 +80,9 @@ def read_start_positions(path: str) -> list[tuple[str, tuple[float, float, float
 
 
 def run(args) -> int:
-    """Drones -> faults -> mock radio -> UDP server -> serve until Ctrl-C / SIGTERM / --duration."""
+    """Start positions -> faults -> UDP ports bound -> mock radio and its drones -> serve until
+    Ctrl-C / SIGTERM / --duration. A busy port fails before the simulation is built (its numba
+    warm-up is most of the start)."""
     from crazyflock.radio import FaultConfig, MockRadio
 
     if threading.current_thread() is threading.main_thread():
@@ -89,14 +91,14 @@ def run(args) -> int:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     starts = _starts(args)
     faults, targets = _faults(args, len(starts))
-    radio = MockRadio(seed=args.seed)
-    server, code = None, 0
+    server, radio, code = None, None, 0
     try:                    # from here on a Ctrl-C, however early, closes what was started
+        server = _bind(args, starts)
+        radio = MockRadio(seed=args.seed)
         for k, (uri, pos, yaw) in enumerate(starts):
             radio.add_drone(uri, position=pos, yaw=yaw,
                             faults=faults if k in targets else FaultConfig(), auto_arm=args.auto_arm)
-        server = _bind(args, radio, starts)
-        server.start()
+        server.start(radio)
         _announce(server, starts)
         _serve(args.duration)
     except KeyboardInterrupt:
@@ -156,12 +158,12 @@ def _faults(args, n: int):
     return faults, targets
 
 
-def _bind(args, radio, starts):
+def _bind(args, starts):
     """The UDP server, one port per drone, bound (not yet serving): a busy port is a UserError."""
     from crazyflock.radio.udp import SitlServer
 
     try:
-        return SitlServer(radio, host=args.host, base_port=args.port)
+        return SitlServer(None, host=args.host, base_port=args.port, count=len(starts))
     except OSError as exc:
         raise UserError(f"--port: cannot bind {args.host}:{args.port}..{args.port + len(starts) - 1}: "
                         f"{exc.strerror or exc}") from None

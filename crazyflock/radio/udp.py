@@ -21,7 +21,12 @@ BASE_PORT = 19850
 
 
 class SitlServer:
-    def __init__(self, radio: MockRadio, host: str = "127.0.0.1", base_port: int = BASE_PORT):
+    def __init__(self, radio: MockRadio | None, host: str = "127.0.0.1", base_port: int = BASE_PORT,
+                 count: int | None = None):
+        """Binds one UDP port per drone of `radio`, or `count` ports with the radio given to
+        `start()` (so a busy port fails before a simulation is built); nothing is served yet."""
+        if radio is None and count is None:
+            raise ValueError("SitlServer: give the radio or the count of ports")
         self.radio, self.host, self.base_port = radio, host, base_port
         self.sel = selectors.DefaultSelector()
         self.socks: list[socket.socket] = []
@@ -30,7 +35,7 @@ class SitlServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         try:
-            for i, _ in enumerate(radio.drones):
+            for i in range(len(radio.drones) if count is None else count):
                 s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
                 s.bind((host, base_port + i))
                 s.setblocking(False)
@@ -44,7 +49,13 @@ class SitlServer:
     def addresses(self) -> list[str]:
         return [f"udp://{self.host}:{self.base_port + i}" for i in range(len(self.socks))]
 
-    def start(self) -> "SitlServer":
+    def start(self, radio: MockRadio | None = None) -> "SitlServer":
+        """Serve `radio` (default the one given at construction): drone i answers on port i."""
+        if radio is not None:
+            self.radio = radio
+        if self.radio is None or len(self.radio.drones) < len(self.socks):
+            raise ValueError(f"SitlServer: {len(self.socks)} ports bound, but the radio has "
+                             f"{0 if self.radio is None else len(self.radio.drones)} drones")
         self._thread = threading.Thread(target=self._serve, name="SitlServer", daemon=True)
         self._thread.start()
         return self
