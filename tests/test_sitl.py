@@ -12,6 +12,8 @@ import time
 
 import pytest
 
+from crazyflock.radio.udp import free_base_port
+
 CLIENT = textwrap.dedent("""
     # A plain cflib script: only its URI says it talks to a simulator.
     import json, sys, time
@@ -60,23 +62,6 @@ CLIENT = textwrap.dedent("""
         out['flying_after_land'] = cf.supervisor.is_flying
     print(json.dumps(out))
 """)
-
-
-def free_base_port(n: int) -> int:
-    for base in range(23850, 40000, 37):
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP ports")
 
 
 def start_server(*args, sigint_ignored=False):
@@ -182,8 +167,6 @@ def test_ctrl_c_while_the_server_starts_closes_what_was_started(monkeypatch, cap
 def test_busy_port_fails_before_the_simulation_is_built(monkeypatch, capsys):
     """Another server on the ports: one line naming --port and the ports, exit 2, and no mock
     radio built first (its numba warm-up is most of a start)."""
-    import socket
-
     from crazyflock.cli import main
     from crazyflock.radio import MockRadio
 

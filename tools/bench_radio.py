@@ -49,7 +49,7 @@ from cflib.crazyflie.log import LogConfig  # noqa: E402
 from cflib.crazyflie.swarm import CachedCfFactory, Swarm  # noqa: E402
 
 from crazyflock.radio import MockRadio  # noqa: E402
-from crazyflock.radio.udp import SitlServer  # noqa: E402
+from crazyflock.radio.udp import SitlServer, free_base_port  # noqa: E402
 
 LINK_KEYS = ("cold_open", "cold_full", "cold_cpu", "warm_open", "warm_full", "warm_cpu")
 
@@ -239,24 +239,6 @@ def bench_requests(n=20000):
     print(f"\n[requests] the mock's work per request (Link.send to reply), mean of {n}: " + ", ".join(out))
 
 
-def free_base_port(n):
-    import socket
-    for base in range(29850, 40000, 17):
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP ports")
-
-
 def make_radio(n):
     radio = MockRadio(seed=0)
     for i in range(n):
@@ -273,7 +255,7 @@ def links_only(args):
     radio.close()
     if not args.no_udp:
         radio = make_radio(args.n)
-        server = SitlServer(radio, base_port=free_base_port(args.n)).start()
+        server = SitlServer(radio, base_port=free_base_port(args.n, first=29850, step=17)).start()
         with tempfile.TemporaryDirectory(prefix="bench_radio_toc_") as scratch:
             out["UDP SITL"] = link_times(server.addresses, args.repeat, scratch)[0]
         server.close()
@@ -394,7 +376,7 @@ def main(argv=None):
 
     if not args.no_udp:
         radio = make_radio(args.n)
-        server = SitlServer(radio, base_port=free_base_port(args.n)).start()
+        server = SitlServer(radio, base_port=free_base_port(args.n, first=29850, step=17)).start()
         bench("UDP SITL", radio, server.addresses, args)
         server.close()
         radio.close()

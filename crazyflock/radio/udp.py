@@ -20,6 +20,26 @@ log = logging.getLogger(__name__)
 BASE_PORT = 19850
 
 
+def free_base_port(n: int, first: int = 23850, step: int = 37) -> int:
+    """The first base port (`first`, `first + step`, ...) with `n` consecutive UDP ports free on
+    127.0.0.1, for tests and benchmarks that serve beside other servers. A port can still be
+    taken before the server binds it; the bind then fails with its own error."""
+    for base in range(first, 65536 - n, step):
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no {n} consecutive free UDP ports from {first}")
+
+
 class SitlServer:
     def __init__(self, radio: MockRadio | None, host: str = "127.0.0.1", base_port: int = BASE_PORT,
                  count: int | None = None):
