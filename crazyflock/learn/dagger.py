@@ -28,9 +28,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from crazyflock.control.expert import DEFAULT_GAIN_SET, ExpertGains, gain_set
+from crazyflock.control.expert import DEFAULT_GAIN_SET, ExpertGains, gain_set, gains_to_record
 from crazyflock.learn.controller import TorchController
-from crazyflock.learn.data import Dataset, Mix, collect, expert_record, scenario_record
+from crazyflock.learn.data import Dataset, Mix, collect, scenario_record
 from crazyflock.learn.models import build
 from crazyflock.learn.train import FitConfig, fit, resolve_device, set_normalization
 
@@ -82,7 +82,7 @@ def expert_dataset(scenario, episodes: int, seed: int, cache: Path | None = None
     match, else rebuilt."""
     scenarios = by_size(scenario)
     counts = share(episodes, len(scenarios))
-    want = dict(expert_record(gains), kick=float(kick))
+    want = dict(gains_to_record(gains), kick=float(kick))
     if cache is not None and Path(cache).is_file():
         data = Mix.load(cache)
         if ([(p.episodes, p.scenario, p.expert) for p in data.parts]
@@ -161,11 +161,11 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
     gains = gain_set(cfg.expert_gains)
     scenarios = by_size(scenario)
     if data is not None:
-        data = Mix.of(data)
+        data, labeller = Mix.of(data), gains_to_record(gains)
         for part in data.parts:
-            if part.expert and any(part.expert.get(k) != g for k, g in expert_record(gains).items()):
+            if part.expert and any(part.expert.get(k) != g for k, g in labeller.items()):
                 raise ValueError(f"data labelled by expert {part.expert}, training with "
-                                 f"{cfg.expert_gains!r} = {expert_record(gains)}")
+                                 f"{cfg.expert_gains!r} = {labeller}")
         if data.sizes != [s.n for s in scenarios]:
             raise ValueError(f"data of sizes {data.sizes}, scenarios of {[s.n for s in scenarios]}")
     else:
@@ -216,7 +216,7 @@ def train_policy(kind: str, L: int, scenario, cfg: DaggerConfig = DaggerConfig()
     meta = dict(dt=scenarios[0].dt, rc=scenarios[0].rc,
                 training_scenario=dict(records[0], sizes=data.sizes),
                 training_scenarios=records,
-                expert=expert_record(gains), expert_gains=cfg.expert_gains,
+                expert=gains_to_record(gains), expert_gains=cfg.expert_gains,
                 dataset=dict(episodes=data.episodes, states=data.states,
                              expert_episodes=int((data.source == 0).sum()),
                              by_n={str(p.n): dict(episodes=p.episodes, states=p.states,

@@ -29,11 +29,6 @@ MIX_FORMAT = "crazyflock-dataset-mix/1"   # several sizes in one file (one size:
 ARRAYS = ("X", "adj", "U", "alive", "source", "beta")
 
 
-def expert_record(gains: ExpertGains = ExpertGains()) -> dict:
-    """The expert's gains (labels change with them: a cached dataset must match)."""
-    return gains_to_record(gains)
-
-
 def scenario_record(scenario) -> dict:
     """The scenario as plain JSON data (recorded in datasets and model metadata)."""
     lead = scenario.leader
@@ -226,4 +221,4 @@ def collect(scenario, batch: int, seed: int, policy=None, beta: float = 1.0,
     rollout(scenario, batch, seed, policy, beta=beta if policy is not None else 1.0, gains=gains,
             kick=kick, kick_every=kick_every, on_tick=record, progress=progress, desc="collect")
     return Dataset(X, adj, U, alive, np.zeros(batch, np.int64), np.full(batch, float(beta)),
-                   scenario_record(scenario), expert_record(gains))
+                   scenario_record(scenario), gains_to_record(gains))
