@@ -10,8 +10,10 @@ import cflib.crtp
 import pytest
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+from cflib.crtp.crtpstack import CRTPPacket
 
 from crazyflock.radio import MockRadio
+from crazyflock.radio import toc as T
 from crazyflock.radio.console import CONSOLE_MAX, packets
 
 if not cflib.crtp.CLASSES:
@@ -82,6 +84,9 @@ def test_boot_log_once_per_power_up(radio):
         scf.wait_for_params()
         ids = [int(scf.cf.param.get_value(f"cpu.id{k}")) for k in (2, 1, 0)]
         assert "SYS: I am 0x%08X%08X%08X and I have 1024KB of flash!" % tuple(ids) in lines
+        # the build line names the firmware tree the TOC came from, as system.c prints it
+        local, tag = T.firmware_version(T.TABLE["describe"])
+        assert f"SYS: Build {local}:{T.TABLE['commit'][:12]} ({tag}) CLEAN" in lines
     finally:
         scf.close_link()
     scf, con = open_cf(radio)                  # reconnect without power-cycling: no second boot log
@@ -152,3 +157,36 @@ def test_commander_watchdog_shutdown_prints_the_lock(radio):
         assert radio.true_state(URI)["locked"]
     finally:
         scf.close_link()
+
+
+@pytest.mark.parametrize("describe, local, tag", [
+    ("2026.08-2-g2a18fc299d7b", "2", "2026.08 +2"),     # two commits past a release
+    ("2026.08", "0", "2026.08"),                        # a release
+    ("2026.08-rc1-3-g0123456789ab", "3", "2026.08-rc1 +3"),
+    (None, "0", "NA"),                                  # a shallow tree: versionTemplate's fallback
+])
+def test_firmware_version_as_version_template_makes_it(describe, local, tag):
+    assert T.firmware_version(describe) == (local, tag)
+
+
+def test_platform_answers_the_build_tag_cfclient_shows(radio):
+    """cfclient's About box asks port 13 channel 1 command 1 (platformservice.c's
+    getFirmwareVersion) and shows the V_STAG it answers: the TOC's firmware tree, not a twin's name."""
+    scf, _ = open_cf(radio)
+    got = threading.Event()
+    answer = {}
+
+    def on_platform(pk):
+        if pk.channel == 1 and pk.data and pk.data[0] == 1:
+            answer["tag"] = bytes(pk.data[1:]).decode()
+            got.set()
+    try:
+        scf.cf.add_port_callback(13, on_platform)
+        pk = CRTPPacket()
+        pk.set_header(13, 1)
+        pk.data = (1,)
+        scf.cf.send_packet(pk)
+        assert got.wait(5.0)
+    finally:
+        scf.close_link()
+    assert answer["tag"] == T.firmware_version(T.TABLE["describe"])[1] != "NA"

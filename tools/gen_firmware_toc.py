@@ -342,6 +342,15 @@ def _dedupe(rows, kind, src_of):
     return out
 
 
+def _git(root: str, *args: str) -> str | None:
+    """One line of git's output in the firmware tree, or None (not a git checkout)."""
+    try:
+        return subprocess.run(["git", "-C", root, *args], capture_output=True, text=True,
+                              check=True).stdout.strip() or None
+    except (OSError, subprocess.CalledProcessError):
+        return None
+
+
 def generate(root: str, defconfig: str) -> dict:
     symbols, choice_default = read_kconfig(root)
     cfg = resolve_config(symbols, choice_default, read_defconfig(os.path.join(root, "configs", defconfig)))
@@ -355,19 +364,16 @@ def generate(root: str, defconfig: str) -> dict:
             src_of[id(r)] = os.path.relpath(path, root)
         params += p
         logs += lg
-    commit = None
-    try:
-        commit = subprocess.run(["git", "-C", root, "rev-parse", "HEAD"], capture_output=True, text=True,
-                                check=True).stdout.strip() or None
-    except (OSError, subprocess.CalledProcessError):
-        pass
+    commit = _git(root, "rev-parse", "HEAD")
+    describe = _git(root, "describe", "--abbrev=12", "--tags", "HEAD")   # as versionTemplate.py asks
     deck_kbuild = os.path.join(root, "src", "deck", "drivers", "src", "Kbuild")
     deck_opts = set()
     if os.path.exists(deck_kbuild):
         with open(deck_kbuild, encoding="utf-8") as fh:
             deck_opts = set(re.findall(r"obj-\$\(CONFIG_(DECK_\w+)\)", fh.read()))
     decks = sorted(k for k in deck_opts if cfg.get(k) == "y")
-    return {"source": "bitcraze/crazyflie-firmware", "commit": commit, "defconfig": defconfig,
+    return {"source": "bitcraze/crazyflie-firmware", "commit": commit, "describe": describe,
+            "defconfig": defconfig,
             "decks_compiled": decks,
             "param_columns": ["group", "name", "type", "flags", "default"],
             "log_columns": ["group", "name", "type", "flags"],

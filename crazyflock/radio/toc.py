@@ -220,8 +220,22 @@ def _build_params(table) -> list[ParamVar]:
     return out
 
 
+def firmware_version(describe: str | None) -> tuple[str, str]:
+    """(local revision, tag) of the build, as the firmware's tools/make/versionTemplate.py makes
+    them from `git describe --abbrev=12 --tags`: '2026.08-2-g2a18fc299d7b' -> ('2', '2026.08 +2'),
+    a tagged release '2026.08' -> ('0', '2026.08'), no describe (a shallow tree) -> ('0', 'NA').
+    The tag is V_STAG: what platformservice.c answers for the firmware version and cfclient shows."""
+    if not describe:
+        return "0", "NA"
+    parts = describe.split("-")
+    local = parts[-2] if len(parts) > 2 else "0"
+    tag = "-".join(parts[:max(1, len(parts) - 2)]).strip()
+    return local, (f"{tag} +{local}" if local != "0" else tag)
+
+
 TABLE = load_table()
 FIRMWARE_COMMIT = TABLE.get("commit")
+FIRMWARE_LOCAL_REVISION, FIRMWARE_TAG = firmware_version(TABLE.get("describe"))
 LOG_TOC: list[LogVar] = _build_log(TABLE)
 PARAM_TOC: list[ParamVar] = _build_params(TABLE)
 PARAM_INDEX = {p.full: i for i, p in enumerate(PARAM_TOC)}

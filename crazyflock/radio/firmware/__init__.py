@@ -121,7 +121,7 @@ class Firmware:
             # an echo sent after a power cycle is answered after the boot log.
             self.boot_log_sent = True
             self.console(C.boot_log_of(self.param.values, FIRMWARE_VERSION.decode(),
-                                       (T.FIRMWARE_COMMIT or "unknown")[:12]))
+                                       (T.FIRMWARE_COMMIT or "unknown")[:12], T.FIRMWARE_LOCAL_REVISION))
         service = self._ports.get(port)
         if service is None:
             return

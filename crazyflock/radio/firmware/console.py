@@ -31,13 +31,14 @@ def packets(text: str) -> list[bytes]:
 
 
 def boot_log(cpu_id: tuple[int, int, int], flash_kb: int, version: str, revision: str, decks: list[str],
-             estimator: str, controller: str) -> str:
+             estimator: str, controller: str, local_revision: str = "0") -> str:
     """What a Crazyflie 2.1 prints from power-up to the stabilizer loop (system.c, deck.c, ...).
-    `cpu_id` is (id0, id1, id2) as the cpu.* params report it; `revision` names the build;
-    `decks` the fitted decks' drivers."""
+    `cpu_id` is (id0, id1, id2) as the cpu.* params report it; `revision` (12 hex digits) and
+    `local_revision` (commits since `version`'s tag) name the build; `decks` the fitted decks'
+    drivers."""
     lines = ["SYS: ----------------------------",
              "SYS: Crazyflie 2.1 is up and running!",
-             f"SYS: Build 0:{revision} ({version}) CLEAN",
+             f"SYS: Build {local_revision}:{revision} ({version}) CLEAN",
              f"SYS: I am 0x{cpu_id[2]:08X}{cpu_id[1]:08X}{cpu_id[0]:08X} and I have {flash_kb}KB of flash!",
              "CFGBLK: v1, verification [OK]",
              f"DECK_CORE: {len(decks)} deck(s) found"]
@@ -58,7 +59,7 @@ def boot_log(cpu_id: tuple[int, int, int], flash_kb: int, version: str, revision
     return "".join(line + "\n" for line in lines)
 
 
-def boot_log_of(values: list, version: str, revision: str) -> str:
+def boot_log_of(values: list, version: str, revision: str, local_revision: str = "0") -> str:
     """The boot log of a drone whose parameters hold `values` (cpu id, flash, decks, estimator,
     controller), running firmware `version` built from `revision`."""
     def p(name):
@@ -68,7 +69,7 @@ def boot_log_of(values: list, version: str, revision: str) -> str:
     est = {1: "Complementary (1)", 2: "Kalman (2)"}.get(int(p("stabilizer.estimator")), "Kalman (2)")
     ctrl = {1: "PID (1)", 2: "Mellinger (2)", 3: "INDI (3)", 4: "Brescianini (4)", 5: "Lee (5)"}.get(
         int(p("stabilizer.controller")), "PID (1)")
-    return boot_log(ids, int(p("cpu.flash")), version, revision, decks, est, ctrl)
+    return boot_log(ids, int(p("cpu.flash")), version, revision, decks, est, ctrl, local_revision)
 
 
 # supervisor.c's wording for the state changes the twin has

@@ -3,10 +3,13 @@ device type, legacy arming) and the link service (echo, source, sink)."""
 
 from __future__ import annotations
 
+from crazyflock.radio import toc as T
 from crazyflock.radio.crtp import CRTP_MAX_DATA, P_LINK, P_PLATFORM
 
 PROTOCOL_VERSION = 12         # supervisor port, current generic-commander types, v2 TOCs
-FIRMWARE_VERSION = b"2025.02+crazyflock"
+# V_STAG of the firmware tree the TOC was generated from (firmware_toc.json's describe): the
+# twin models that build's behaviour (e.g. 2026.08's PID reset on a setpoint-mode change)
+FIRMWARE_VERSION = T.FIRMWARE_TAG.encode()
 DEVICE_TYPE = b"CF21"
 
 
