@@ -8,6 +8,24 @@ in metres, over the airborne ticks (summary.json's `dmin`; "closest pair (landin
 the landing's ticks, drones whose motors run: `dmin_landing`); the paper's Dmin is the mean over
 the flock phase of each tick's minimum distance, in policy metres (`metrics.dmin`). They are
 different numbers and never share a name on screen.
+
+The flight's checks (pass / FAIL) are about the drones. The station's own timing (this computer,
+not the drones) comes after them in a section of its own, marked ok / WARN, never pass / FAIL: a
+WARN is not a failed flight and changes neither the verdict nor the exit code. Its thresholds:
+"station ticks late" warns from the first late tick (summary.json's `missed_deadlines`: a tick
+whose work ended after the next tick was due, plus the periods skipped when a wait woke a whole
+period late; its share is of the ticks due, those run plus `ticks_skipped`), "station tick time"
+when the p99 tick reaches the control period. In lockstep there is no deadline (simulated time
+waits for the station), so neither is judged ("-").
+
+Late ticks alone never land a flight; what they could make unsafe is guarded where it happens:
+a tick that wakes a whole period late resyncs instead of bursting (station/loop.py); every
+state's age counts from the drone's stamp, so safety checks where a drone is now (positions
+carried forward by their age, safety.carried_forward) and drops a drone whose newest state is
+older than `safety.link_timeout_s` (safety's stale-state row: that drone lands, its last
+position an obstacle, the others land); late ticks are a warning event in the flight log at once
+(station/status.py); and each drone's firmware levels out
+after 0.5 s without a setpoint and stops its motors after 2 s (commander watchdog).
 """
 
 from __future__ import annotations
@@ -34,6 +52,7 @@ def summary_lines(summary: dict, log_dir: Path | None = None) -> list[str]:
     if s.get("took_off"):
         out += drone_table(s, last_positions(log_dir) if log_dir else {})
     out += checks_table(s)
+    out += station_lines(s)
     out += paper_lines(s.get("metrics") or {})
     return out
 
@@ -83,19 +102,39 @@ def checks_table(s: dict) -> list[str]:
     c = s.get("min_obstacle_clearance")
     if c is not None:
         row("post clearance (world, to edge)", f"{c:.3f} m", "> 0 m", c > 0)
-    if s.get("ticks"):
-        rate = None if s.get("clock") == "lockstep" else s.get("control_rate_hz")  # no deadline
-        row("missed deadlines (late ticks)", f"{s.get('missed_deadlines', 0)} ({s['ticks']} ticks)",
-            "0" if rate else "-", s.get("missed_deadlines", 0) == 0 if rate else None)
-        p50, p99, mx = (s.get(k) for k in ("tick_p50_ms", "tick_p99_ms", "tick_max_ms"))
-        if p99 is not None:
-            row("tick time p50 / p99 / max", f"{p50:.1f}/{p99:.1f}/{_f(mx, 0, 1)} ms",
-                _lim("<", 1000.0 / rate if rate else None, "ms"), None if not rate else p99 < 1000.0 / rate)
     if s.get("packets_sent"):
         lost = f"{s.get('packets_lost', 0)} of {s.get('packets_received', '?')}"
         row("state packets lost", lost, "-", None)
+    return rows
+
+
+def station_lines(s: dict) -> list[str]:
+    """The station's own timing (this computer, not the drones), ok / WARN (see the module
+    docstring): late ticks, tick time, viewer frames dropped. [] before the first tick."""
+    ticks = s.get("ticks")
+    if not ticks:
+        return []
+    rate = None if s.get("clock") == "lockstep" else s.get("control_rate_hz")   # no deadline
+    period = 1000.0 / rate if rate else None
+    rows = ["  station timing (this computer, not the drones: a WARN does not fail the flight)"]
+
+    def row(text: str, warn: bool | None) -> None:     # the mark first: never the checks' column
+        rows.append(f"    {'-' if warn is None else ('WARN' if warn else 'ok'):4s}  {text}")
+
+    late, mx = s.get("missed_deadlines", 0), s.get("tick_max_ms")
+    due = ticks + s.get("ticks_skipped", 0) if "ticks_skipped" in s else max(ticks, late)
+    text = f"station ticks late: {late} of {due} ({100.0 * late / due:.1f} %)"
+    if mx is not None:
+        text += f", longest tick {_f(mx, 0, 1)} ms"
+    row(text + (f" (period {period:g} ms)" if period else " (lockstep: no deadline)"),
+        late > 0 if period else None)
+    p50, p99 = s.get("tick_p50_ms"), s.get("tick_p99_ms")
+    if p99 is not None:
+        row(f"station tick time p50 / p99 / max: {p50:.1f} / {p99:.1f} / {_f(mx, 0, 1)} ms"
+            + (f" (WARN at a p99 >= {period:g} ms)" if period else ""),
+            p99 >= period if period else None)
     if s.get("viz_frames_dropped"):
-        row("viewer frames dropped", f"{s['viz_frames_dropped']}", "-", None)
+        row(f"viewer frames dropped: {s['viz_frames_dropped']}", None)
     return rows
 
 

@@ -210,8 +210,11 @@ def test_dry_run_takes_off_passes_the_obstacle_and_lands(completed):
     assert "Traceback" not in r.stderr
     s = json.loads((log / "summary.json").read_text())
     for key in ("drones", "completed", "landed", "collisions", "dmin", "tick_p50_ms",
-                "tick_p99_ms", "missed_deadlines", "packets_sent", "packets_lost", "metrics"):
+                "tick_p99_ms", "missed_deadlines", "ticks_skipped", "packets_sent", "packets_lost",
+                "metrics"):
         assert key in s, key
+    assert 0 <= s["ticks_skipped"] <= s["missed_deadlines"]     # a skipped period is a late tick
+    assert "station ticks late:" in r.stdout and "missed deadlines" not in r.stdout
     assert s["drones"] == 6 and s["completed"] is True and s["landed"] == 6
     assert s["collisions"] == 0 and s["dmin"] >= s["min_separation_limit"]
     assert s["min_obstacle_clearance"] > 0

@@ -134,7 +134,12 @@ def test_summary_table_has_units_limits_pass_fail_and_separate_names(tmp_path):
     assert "cf1      landed" in text and "0.50,  0.20,  0.03" in text
     assert "cf2      lost (dropped)" in text and "1.50,  0.10,  0.60" in text   # last known position
     assert "closest pair (world)" in text and "0.279 m" in text and ">= 0.2 m" in text
-    assert "missed deadlines (late ticks)" in text and "3 (100 ticks)" in text and "FAIL" in text
+    assert "FAIL" not in text        # the flight passed its checks: the station's timing only warns
+    late = next(r for r in text.splitlines() if "station ticks late" in r)
+    assert "3 of 100 (3.0 %), longest tick 20.0 ms (period 10 ms)" in late and late.split()[0] == "WARN"
+    tick = next(r for r in text.splitlines() if "station tick time" in r)
+    assert "1.0 / 12.0 / 20.0 ms" in tick and tick.split()[0] == "WARN"   # p99 12 ms >= 10 ms
+    assert text.index("station timing (this computer, not the drones") > text.index("post clearance")
     assert "Dmin (paper: mean min, policy m) 0.492" in text and "MAE 0.400" in text
 
 
@@ -145,8 +150,18 @@ def test_summary_table_fails_a_closest_pair_below_the_limit_and_tolerates_new_fi
     _ticks(tmp_path)
     text = "\n".join(summary_lines(_summary(fallen=["cf1"], clock="lockstep"), tmp_path))
     assert "cf1      fallen" in text
-    late = next(r for r in text.splitlines() if "missed deadlines" in r)
-    assert "FAIL" not in late and late.rstrip().endswith("-")   # lockstep: no deadline to miss
+    late = next(r for r in text.splitlines() if "station ticks late" in r)
+    assert "WARN" not in late and late.split()[0] == "-"   # lockstep: no deadline to miss
+
+
+def test_station_timing_rows_say_ok_within_the_period_and_count_skipped_periods_as_due(tmp_path):
+    """No late tick and a p99 under the period: ok. A wake a whole period late skips periods
+    (counted late): the share is of the ticks due (run + skipped), so it never passes 100 %."""
+    text = "\n".join(summary_lines(_summary(missed_deadlines=0, tick_p99_ms=9.0), tmp_path))
+    rows = [r for r in text.splitlines() if "station tick" in r]
+    assert len(rows) == 2 and all(r.split()[0] == "ok" for r in rows), rows
+    text = "\n".join(summary_lines(_summary(missed_deadlines=130, ticks_skipped=100), tmp_path))
+    assert "station ticks late: 130 of 200 (65.0 %)" in text
 
 
 def test_summary_table_before_takeoff_and_from_a_real_summary_json(tmp_path):

@@ -97,7 +97,9 @@ class TickLoop:
         self.clock.sleep_until(next_t)
         now = self.clock.now()
         if now - next_t > dt:
-            self.rec.missed += int((now - next_t) / dt)
+            skipped = int((now - next_t) / dt)
+            self.rec.missed += skipped
+            self.rec.skipped += skipped
             next_t = now
         return next_t
 

@@ -65,6 +65,7 @@ def summarize(flight, rec, link, mission, completed, landed_mask, final_pos, rea
         "ticks": len(rec.tick_ms),
         "control_rate_hz": flight.spec.control.rate_hz,
         "missed_deadlines": int(rec.missed),
+        "ticks_skipped": int(rec.skipped),
         "viz_frames_dropped": int(rec.viz_dropped),
         "packets_sent": int(link.packets_sent.sum()),
         "packets_received": int(link.packets_received.sum()),

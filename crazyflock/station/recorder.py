@@ -45,7 +45,8 @@ class Recorder:
         # bookkeeping of the flight
         self.tick_ms: list[float] = []
         self.tick_cpu_ms: list[float] = []
-        self.missed = 0
+        self.missed = 0                               # late ticks, the skipped periods included
+        self.skipped = 0                              # periods skipped by a wake a period late
         self.dmin = math.inf                          # airborne phases (takeoff .. settle)
         self.dmin_land = math.inf                     # the landing, motors running
         self.dmin_land_pair: tuple[int, int] | None = None
