@@ -5,30 +5,8 @@ tumbles both: the mock's `tumbled`, kept until a reboot), `landed` no more than 
 
 from __future__ import annotations
 
-
-def touched(truth) -> list[int]:
-    """Drones that touched another one in flight (ground truth: both tumble)."""
-    return [i for i, st in enumerate(truth) if st["tumbled"]]
-
-
-def down(st: dict, early: bool) -> bool:
-    """What the scenario asserts of one drone after the flight: on the ground, motors off (and,
-    interrupted before takeoff, disarmed)."""
-    return not st["motors_on"] and st["pos"][2] < 0.05 and not (early and st["armed"])
-
-
-def settle_on_the_ground(radio, uris, early: bool, ticks: int = 300, least: int = 50) -> list[dict]:
-    """Step the mock (links closed) at least `least` ticks (what the station sent last, deferred
-    or delayed, is handled and acted on) and then until every drone is `down`, at most `ticks`
-    (3 simulated s: the firmware's 2 s watchdog acts); returns the ground truth then. A drone
-    that is down then stays down: nothing commands it once its link is closed."""
-    for k in range(ticks):
-        if k >= least:
-            truth = [radio.true_state(u) for u in uris]
-            if all(down(st, early) for st in truth):
-                return truth
-        radio.step()
-    return [radio.true_state(u) for u in uris]
+# what the mock knows that the station doesn't: its home is the package (tools read it too)
+from crazyflock.radio.groundtruth import down, settle_on_the_ground, touched  # noqa: F401
 
 
 LANDING_CUT_Z, LANDING_CUT_VZ = 0.15, 0.6   # m, m/s: true height and speed as the motors stop

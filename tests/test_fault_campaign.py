@@ -31,9 +31,9 @@ import numpy as np
 import pytest
 
 from groundtruth import judge, settle_on_the_ground  # noqa: E402 -- tests/ is on sys.path (conftest)
-from test_fly import linear_policy, test_flight  # noqa: E402
+from crazyflock.radio.testflights import (CAMPAIGN_DRONES as DRONES, JITTER_DELAY_LIMIT_MS,  # noqa: E402
+                                          JITTER_LINK, JITTER_SEED, campaign_flight, linear_policy)
 
-DRONES = [1, 2, 4, 5]            # of six_obstacle: a 2 x 2 block, to keep the campaign quick
 EARLY = ("connect", "params", "preflight", "arm")
 AIRBORNE = ("takeoff", "flock", "hover", "land")
 # simulated seconds from the first connect (lockstep: connect and parameters take no simulated
@@ -114,13 +114,8 @@ def base(tmp_path_factory):
     from crazyflock.station.config import load_flight
 
     d = tmp_path_factory.mktemp("campaign")
-    model = linear_policy(d / "linear.onnx")
-    path = test_flight(d, model, name="campaign", takeoff_s=1.5, hover_s=1.0, land_s=1.5,
-                       leader={"speed": 0.85, "waypoints": [[-0.2, 0.0]]})
-    spec = yaml.safe_load(path.read_text())
-    spec["drones"] = [spec["drones"][i - 1] for i in DRONES]
-    path.write_text(yaml.safe_dump(spec, sort_keys=False))
-    return d, spec, load_flight(path).runner
+    path = campaign_flight(d, linear_policy(d / "linear.onnx"))   # DRONES of six_obstacle
+    return d, yaml.safe_load(path.read_text()), load_flight(path).runner
 
 
 def _flight_file(d: Path, spec: dict, sc: Scenario) -> Path:
@@ -456,15 +451,15 @@ def test_latency_with_jitter_lands_and_is_reproducible(base, monkeypatch):
     import copy
 
     d, spec, policy = base
-    sc = Scenario("jitter", 310)
-    lat = {"latency_ms": 150.0, "jitter_ms": 50.0}
+    sc = Scenario("jitter", JITTER_SEED)           # tools/flight_truth.py --case jitter flies it
+    lat = dict(JITTER_LINK)
     code, runner, truth, h, log, labels = fly_scenario(d, spec, policy, sc, monkeypatch,
                                                        faults=lat, tag="-default")
     s = json.loads((log / "summary.json").read_text())
     assert code == 3 and s["took_off"] is False, s["reason"]
     assert all(not st["motors_on"] and st["pos"][2] < 0.05 for st in truth)
     spec = copy.deepcopy(spec)
-    spec["safety"]["max_link_delay_ms"] = 250.0
+    spec["safety"]["max_link_delay_ms"] = JITTER_DELAY_LIMIT_MS
     logs = []
     for tag in ("-a", "-b"):
         code, runner, truth, h, log, labels = fly_scenario(d, spec, policy, sc, monkeypatch,

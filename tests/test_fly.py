@@ -14,7 +14,6 @@ wait. tests/test_fault_campaign.py has the seeded fault scenarios.
 
 from __future__ import annotations
 
-import copy
 import csv
 import json
 import re
@@ -30,87 +29,14 @@ import numpy as np
 import pytest
 import yaml
 
-onnx = pytest.importorskip("onnx")
-from onnx import TensorProto, helper, numpy_helper  # noqa: E402
+pytest.importorskip("onnx")     # the linear test policy is built with it
 
-from crazyflock.policy import FORMAT, OBS_SPEC  # noqa: E402
+# the flights other test files import from here (crazyflock/radio/testflights.py builds them)
+from crazyflock.radio.testflights import PARAMS, SIX, lighthouse_dropout_flight, linear_policy  # noqa: E402
+from crazyflock.radio.testflights import short_flight as test_flight  # noqa: E402
 from groundtruth import judge, settle_on_the_ground, touched  # noqa: E402 -- tests/ is on sys.path (conftest)
 
 ROOT = Path(__file__).resolve().parents[1]
-SIX = ROOT / "flights" / "six_obstacle.yaml"
-PARAMS = ROOT / "firmware_params" / "cf21_lighthouse.yaml"
-
-
-def linear_weights(ka_v=3.0, ka_r=4.0, kb_v=1.0, kb_r=3.0, kb_t=2.0, kg_v=3.0,
-                   kg_p=3.0) -> np.ndarray:
-    """W (18, 2) on X_i = [x_a (dv, dp/r, dp/r^2), x_b (same), x_g (same)] (crazyflock.observe)."""
-    w = np.zeros((18, 2))
-    w[10, 1], w[11, 0] = kb_t, -kb_t   # swirl: slide round an obstacle instead of stalling behind it
-    for ax in range(2):
-        w[0 + ax, ax] = -ka_v    # match neighbours' velocity
-        w[4 + ax, ax] = ka_r     # push away from close neighbours (dp / r^2)
-        w[6 + ax, ax] = -kb_v    # damp towards obstacle beta agents
-        w[10 + ax, ax] = kb_r    # push away from obstacles
-        w[12 + ax, ax] = -kg_v   # match the leader's velocity
-        w[14 + ax, ax] = -kg_p   # unit pull towards the leader
-    return w
-
-
-def linear_policy(path, dt=0.01, rc=1.0, w=None) -> Path:
-    """A DroneStep-shaped ONNX file with crazyflock metadata: u = obs W; message, memory = 0."""
-    w = linear_weights() if w is None else w
-    f = TensorProto.FLOAT
-    inits = [numpy_helper.from_array(w.astype(np.float32), "W"),
-             numpy_helper.from_array(np.zeros((18, 1), np.float32), "Z")]
-    nodes = [helper.make_node("MatMul", ["obs", "W"], ["u"]),
-             helper.make_node("MatMul", ["obs", "Z"], ["message"]),
-             helper.make_node("Mul", ["memory", "memory"], ["sq"]),
-             helper.make_node("Sub", ["sq", "sq"], ["memory_out"]),
-             helper.make_node("ReduceSum", ["inbox"], ["_i"], keepdims=0),
-             helper.make_node("ReduceSum", ["inbox_mask"], ["_m"], keepdims=0)]
-    inputs = [helper.make_tensor_value_info("obs", f, ["D", 18]),
-              helper.make_tensor_value_info("memory", f, ["D", 1]),
-              helper.make_tensor_value_info("inbox", f, ["D", "K", 1]),
-              helper.make_tensor_value_info("inbox_mask", f, ["D", "K"])]
-    outputs = [helper.make_tensor_value_info("u", f, ["D", 2]),
-               helper.make_tensor_value_info("message", f, ["D", 1]),
-               helper.make_tensor_value_info("memory_out", f, ["D", 1])]
-    graph = helper.make_graph(nodes, "linear_drone_step", inputs, outputs, inits)
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    model.ir_version = 8
-    helper.set_model_props(model, {
-        "format": FORMAT, "kind": "linear-test", "L": "1", "dt": str(dt), "rc": str(rc),
-        "observation_spec": OBS_SPEC, "message_dim": "1", "memory_dim": "1",
-        "inputs": "obs,memory,inbox,inbox_mask", "outputs": "u,message,memory_out"})
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return Path(path)
-
-
-def merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = merge(out[k], v)
-        else:
-            out[k] = v
-    return out
-
-
-def test_flight(tmp_path: Path, model: Path, **over) -> Path:
-    """six_obstacle, shortened for tests (faster leader), with the test policy. The post sits
-    a little off the leader's line (the linear test policy has a symmetric dead spot behind a
-    post dead ahead; the trained policy does not need this)."""
-    spec = yaml.safe_load(SIX.read_text())
-    spec = merge(spec, {"model": str(model), "firmware_params": str(PARAMS),
-                        "obstacles": [{"center": [0.0, 0.12], "radius": 0.3}],
-                        "arena": {"min": [-2.5, -2.0, 0.0], "max": [3.0, 2.0, 1.6]},
-                        "leader": {"speed": 0.7}, "takeoff_s": 2.0, "hover_s": 2.5,
-                        "land_s": 2.0, "safety": {"max_speed_mps": 1.0}})
-    spec = merge(spec, over)
-    path = tmp_path / f"{spec['name']}.yaml"
-    path.write_text(yaml.safe_dump(spec, sort_keys=False))
-    return path
 
 
 test_flight.__test__ = False  # a helper, not a test
@@ -638,10 +564,7 @@ def test_lighthouse_dropout_drops_that_drone(tmp_mod, model, cache, action, fly_
     holds its neighbours at once, so a blind landing cannot be kept clear of them: its motors stop
     as with `stop`. Before the keep-out, cf04 flew into the blind cf05 (t = 13.32 s, both fell)
     while the summary, counted from estimates, said collisions 0: judged on ground truth here."""
-    path = test_flight(tmp_mod, model, name=f"lhdrop_{action}",
-                       safety={"on_position_lost": action}, dry_run={"drones": {
-                           "radio://0/80/2M/E7E7E7E705": {"lighthouse_dropout_at_s": 12.0,
-                                                          "lighthouse_dropout_s": 30.0}}})
+    path = lighthouse_dropout_flight(tmp_mod, model, action)   # tools/flight_truth.py --case lhdrop-land
     log = tmp_mod / f"log_lhdrop_{action}"
     r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
     assert r.returncode == 1, r.stdout[-3000:] + r.stderr[-3000:]
