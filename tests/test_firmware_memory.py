@@ -6,7 +6,6 @@ what survives a reboot."""
 from __future__ import annotations
 
 import threading
-import time
 
 import cflib.crtp
 import pytest
@@ -22,6 +21,7 @@ from cflib.utils.callbacks import Syncer
 from cflib.utils.power_switch import PowerSwitch
 
 from crazyflock.radio import MockRadio
+from crazyflock.radio.power import BOOT_S
 
 if not cflib.crtp.CLASSES:
     cflib.crtp.init_drivers()
@@ -143,10 +143,23 @@ def test_eeprom_config_block_read_write_persists(radio, tmp_path):
     assert radio.uris() == [new_uri]
 
 
-def test_power_switch_cycle_boots_the_radio_on_its_new_address(radio, tmp_path):
+@pytest.fixture
+def sim():
+    """A lockstep radio: firmware time advances only in step(), so a boot (power.BOOT_S) is timed
+    on simulated time, however loaded the machine. cflib's requests are answered as they arrive
+    (the twin handles an uplink at once), so connecting needs no step."""
+    r = MockRadio(seed=3, lockstep=True)
+    r.add_drone(URI)
+    r.install()
+    yield r
+    r.close()
+
+
+def test_power_switch_cycle_boots_the_radio_on_its_new_address(sim, tmp_path):
     """cflib's PowerSwitch (the nRF's power commands over the link): with the STM powered down
-    the drone answers no CRTP request; powering it up reboots it, and it then answers on the
-    address and speed its EEPROM now holds, no longer on the old URI."""
+    the drone answers no CRTP request; powering it up reboots it after the firmware's boot time
+    (power.BOOT_S of simulated time from SYSON, not before), and it then answers on the address
+    and speed its EEPROM now holds, no longer on the old URI."""
     new_uri = "radio://0/42/2M/E7E7E7E7B4"
     with connect(tmp_path) as scf:
         write_config(scf, radio_speed=2, radio_address=0xE7E7E7E7B4)
@@ -156,16 +169,20 @@ def test_power_switch_cycle_boots_the_radio_on_its_new_address(radio, tmp_path):
     link = cflib.crtp.get_link_driver(URI)            # a raw link: one param read, by hand
     try:
         link.send_packet(CRTPPacket(0x2D, bytes([0, 0])))
+        for _ in range(30):                           # 0.3 s of firmware time for an answer
+            sim.step()
         assert link.receive_packet(0.3) is None, "a powered-down STM answered a param read"
     finally:
         link.close()
     switch = PowerSwitch(URI)                         # one link per drone: a new switch
-    switch.stm_power_up()
+    t_on = sim.now()
+    switch.stm_power_up()                             # SYSON, handled (and echoed) at t_on
     switch.close()
-    deadline = time.monotonic() + 5.0                 # the boot takes power.BOOT_S (real time here)
-    while not served(new_uri) and time.monotonic() < deadline:
-        time.sleep(0.02)
+    while not served(new_uri) and sim.now() < t_on + 5.0:     # 5 s of firmware time at most
+        sim.step()
     assert served(new_uri) and not served(URI)
+    # on its new URI at the boot's own time, to the tick (a step runs what falls due within it)
+    assert abs(sim.now() - (t_on + BOOT_S)) < sim.tick_s, (sim.now() - t_on, BOOT_S)
     with SyncCrazyflie(new_uri, cf=Crazyflie(rw_cache=str(tmp_path))) as scf:
         eeprom = updated(one(scf.cf, MemoryElement.TYPE_I2C))
         assert (eeprom.elements["radio_speed"], eeprom.elements["radio_address"]) == (2, 0xE7E7E7E7B4)
