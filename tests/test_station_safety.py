@@ -273,8 +273,9 @@ def test_safety_acts_on_positions_carried_forward_by_their_age():
 
 
 def test_a_state_delayed_beyond_the_least_delay_is_older():
-    """link.SwarmLink stamps each state with its arrival; a packet that took 40 ms longer than
-    the least delay seen (firmware log timestamps) is 40 ms older in the snapshot."""
+    """link.SwarmLink (its states.LatestStates) stamps each state with its arrival; a packet
+    that took 40 ms longer than the least delay seen (firmware log timestamps) is 40 ms older in
+    the snapshot."""
     from crazyflock.station.link import SwarmLink
 
     class Clock:
@@ -290,7 +291,7 @@ def test_a_state_delayed_beyond_the_least_delay_is_older():
            "supervisor.info": 0x1FA}
     for ts_ms, arrive in [(1000, 1.010), (1010, 1.020), (1020, 1.070)]:
         clock.t = arrive
-        link._on_state(0, ts_ms, row, 10)
+        link.states.on_state(0, ts_ms, row, 10)
     s = link.snapshot()
     assert s.age[0] == pytest.approx(0.04, abs=1e-4) and s.sup[0] == 0x1FA
     assert s.sup_age[0] == pytest.approx(0.0)

@@ -7,31 +7,30 @@ cflib's `Swarm.parallel_safe` joins without a timeout), `LogConfig` callbacks, `
 `connection_lost`. In a dry run the mock radio is installed as a CRTP driver before this runs;
 nothing here knows.
 
-States land in preallocated arrays from cflib's incoming-packet threads (one row per drone,
-under one lock); the flight loop copies a snapshot each tick.
+States land in `states.LatestStates` (preallocated arrays written from cflib's incoming-packet
+threads, one row per drone, under one lock); the flight loop copies a snapshot each tick.
 """
 
 from __future__ import annotations
 
-import operator
 import os
 import re
 import threading
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-STATE_VARS = ["stateEstimate.x", "stateEstimate.y", "stateEstimate.z",
-              "stateEstimate.vx", "stateEstimate.vy", "stateEstimate.vz"]      # 24 bytes: 1 block
-_STATE_ROW = operator.itemgetter(*STATE_VARS)
-STATUS_REQUIRED = ["pm.vbat", "kalman.varPX", "kalman.varPY"]
-STATUS_OPTIONAL = ["lighthouse.bsActive", "supervisor.info"] + [f"motor.m{k}" for k in range(1, 5)]
-# supervisor.info rides in the 100 Hz state block when the TOC has it (24 + 2 bytes: the 26 a log
-# packet carries): the hand-overs (land, stop) are confirmed on bits as fresh as the state
-STATE_SUPERVISOR = "supervisor.info"
-MOTORS = [f"motor.m{k}" for k in range(1, 5)]
+from crazyflock.station.states import (  # noqa: F401 -- the log blocks' variables, Snapshot re-exported
+    MOTORS,
+    STATE_SUPERVISOR,
+    STATE_VARS,
+    STATUS_OPTIONAL,
+    STATUS_REQUIRED,
+    LatestStates,
+    Snapshot,
+)
+
 STATUS_PERIOD_MS = 100
 # the round trip: an echo on the link port (15, channel 0: the firmware sends it straight back,
 # as it does cflib's latency ping, whose payload starts with 0x00) every PROBE_S to each drone;
@@ -50,23 +49,6 @@ def toc_cache_dir() -> Path:
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "crazyflock", "toc")
     Path(base).mkdir(parents=True, exist_ok=True)
     return Path(base)
-
-
-@dataclass
-class Snapshot:
-    pos: np.ndarray        # (N, 3) world, m
-    vel: np.ndarray        # (N, 3) world, m/s
-    age: np.ndarray        # (N,) s since the last state packet (inf: never)
-    vbat: np.ndarray       # (N,) V (nan: not yet)
-    var: np.ndarray        # (N,) max(kalman.varPX, varPY), m^2
-    bs_active: np.ndarray  # (N,) number of base stations seen (-1: not logged)
-    lq: np.ndarray         # (N,) link quality 0..100 (nan: driver gives none)
-    lost: np.ndarray       # (N,) bool: link lost (connection_lost fired)
-    sup: np.ndarray | None = None        # (N,) supervisor.info bits (-1: not logged yet)
-    sup_age: np.ndarray | None = None    # (N,) s since those bits arrived (inf: never)
-    motors: np.ndarray | None = None     # (N,) sum of motor.m1..m4 outputs (nan: not logged)
-    status_age: np.ndarray | None = None  # (N,) s since the status block (motors) arrived
-    delay: np.ndarray | None = None       # (N,) s one-way link delay measured (in `age` already)
 
 
 class SwarmLink:
@@ -90,26 +72,11 @@ class SwarmLink:
         factory = CachedCfFactory(rw_cache=str(toc_cache_dir()))
         self.scf = {u: factory.construct(u) for u in self.uris}
         n = self.n
-        self._lock = threading.Lock()
-        self._pv = np.full((n, 6), np.nan)             # stateEstimate x y z vx vy vz, one row each
-        self._t_rx = np.full(n, -np.inf)
-        self._lag_min = np.full(n, np.inf)             # least (receive time - firmware stamp)
-        self._late = np.zeros(n)                       # the last state's delay beyond that least
-        self._fw_ts = [-1] * n                         # last state packet's firmware timestamp
-        self._vbat = np.full(n, np.nan)
-        self._var = np.full(n, np.nan)
-        self._bs = np.full(n, -1, dtype=np.int64)
-        self._sup = np.full(n, -1, dtype=np.int64)      # supervisor.info bitfield (log)
-        self._t_sup = np.full(n, -np.inf)
-        self._motors = np.full(n, np.nan)               # motor.m1..m4 summed (status block)
-        self._t_status = np.full(n, -np.inf)
-        self._lq = np.full(n, np.nan)
-        self._lost = np.zeros(n, dtype=bool)
+        self.states = LatestStates(n, self._now)       # written by cflib's threads, one lock
         self.lost_msg = [""] * n
         self.packets_sent = np.zeros(n, dtype=np.int64)
         self.packets_received = np.zeros(n, dtype=np.int64)
-        self.state_packets = np.zeros(n, dtype=np.int64)
-        self.state_missed = np.zeros(n, dtype=np.int64)   # gaps in the firmware's log timestamps
+        self.state_missed = self.states.state_missed      # gaps in the firmware's log timestamps
         self.opened = np.zeros(n, dtype=bool)
         self._log_configs = []
         self.rtt = RoundTrip(n, self._send_echo, stamp_on_read=self.clock.lockstep)
@@ -164,7 +131,7 @@ class SwarmLink:
             cf.connection_lost.add_callback(lambda uri, msg, i=i: self._on_lost(i, msg))
             cf.add_header_callback(lambda pk, i=i: self.rtt.answer(i, pk.data, self._now()), 0x0F, 0)
             cf.link_statistics.link_quality_updated.add_callback(
-                lambda q, i=i: self._set(self._lq, i, q))
+                lambda q, i=i: self._set(self.states.lq, i, q))
             scf.open_link()
             self.opened[i] = True
             while not scf.is_params_updated():
@@ -204,8 +171,7 @@ class SwarmLink:
         arr[i] = v
 
     def _on_lost(self, i, msg):
-        with self._lock:
-            self._lost[i] = True
+        self.states.mark_lost(i)
         self.lost_msg[i] = str(msg).splitlines()[0] if msg else "connection lost"
         self.events(f"{self.labels[i]} ({self.uris[i]}): link lost ({self.lost_msg[i]})", "error")
 
@@ -231,8 +197,9 @@ class SwarmLink:
             for v in STATUS_REQUIRED + [v for v in STATUS_OPTIONAL if v in names
                                         and not (sup_in_state and v == STATE_SUPERVISOR)]:
                 status.add_variable(v)
-            st.data_received_cb.add_callback(lambda ts, d, lc, i=i: self._on_state(i, ts, d, period))
-            status.data_received_cb.add_callback(lambda ts, d, lc, i=i: self._on_status(i, d))
+            st.data_received_cb.add_callback(
+                lambda ts, d, lc, i=i: self.states.on_state(i, ts, d, period))
+            status.data_received_cb.add_callback(lambda ts, d, lc, i=i: self.states.on_status(i, d))
             for lc in (st, status):
                 cf.log.add_config(lc)
                 if not lc.valid:
@@ -241,39 +208,6 @@ class SwarmLink:
                 self._log_configs.append(lc)
 
         return self.parallel(one, timeout=10.0)
-
-    def _on_state(self, i, ts, d, period):
-        now = self._now()
-        row = _STATE_ROW(d)     # this callback runs 100 times a second per drone: one row write
-        sup = d.get(STATE_SUPERVISOR)
-        lag = now - ts / 1000.0
-        with self._lock:
-            self._pv[i] = row
-            self._t_rx[i] = now
-            # a state's age counts from when the drone stamped it: the delay of this packet beyond
-            # the least seen (jitter, queueing) is added to the age since it arrived; the least
-            # creeps up 1e-4 s per s so that clock drift cannot accumulate
-            low = min(lag, self._lag_min[i] + 1e-4 * period / 1000.0)
-            self._lag_min[i], self._late[i] = low, lag - low
-            if sup is not None:
-                self._sup[i], self._t_sup[i] = int(sup), now
-            last, self._fw_ts[i] = self._fw_ts[i], ts
-        self.state_packets[i] += 1
-        if last >= 0 and ts > last:
-            self.state_missed[i] += max(0, int(round((ts - last) / period)) - 1)
-
-    def _on_status(self, i, d):
-        now = self._now()
-        with self._lock:
-            self._vbat[i] = d["pm.vbat"]
-            self._var[i] = max(d["kalman.varPX"], d["kalman.varPY"])
-            self._t_status[i] = now
-            if STATE_SUPERVISOR in d:
-                self._sup[i], self._t_sup[i] = int(d[STATE_SUPERVISOR]), now
-            if MOTORS[0] in d:
-                self._motors[i] = float(sum(d.get(m, 0) for m in MOTORS))
-            if "lighthouse.bsActive" in d:
-                self._bs[i] = bin(int(d["lighthouse.bsActive"])).count("1")
 
     def _send_echo(self, i: int, payload: bytes) -> None:
         from cflib.crtp.crtpstack import CRTPPacket
@@ -284,18 +218,12 @@ class SwarmLink:
         self.scf[self.uris[i]].cf.send_packet(pk)
 
     def snapshot(self) -> Snapshot:
-        """The latest states; each age is the time since the drone stamped it: since it arrived,
-        plus its delay beyond the least seen, plus the measured one-way delay. Taking one also
-        sends the round-trip probes that are due (every reader keeps that estimate fresh)."""
+        """The latest states (`states.LatestStates.snapshot`: each age since the drone stamped
+        it, the measured one-way delay included). Taking one also sends the round-trip probes
+        that are due (every reader keeps that estimate fresh)."""
         now = self._now()
-        self.rtt.probe(now, self.opened & ~self._lost)
-        delay = self.rtt.one_way()
-        with self._lock:
-            return Snapshot(self._pv[:, :3].copy(), self._pv[:, 3:].copy(),
-                            now - self._t_rx + self._late + delay,
-                            self._vbat.copy(), self._var.copy(), self._bs.copy(), self._lq.copy(),
-                            self._lost.copy(), self._sup.copy(), now - self._t_sup,
-                            self._motors.copy(), now - self._t_status, delay)
+        self.rtt.probe(now, self.opened & ~self.states.lost)
+        return self.states.snapshot(now, self.rtt.one_way())
 
     def supervisor_bits(self, i: int, tries: int = 5) -> int:
         """The supervisor state bitfield: asked over the supervisor port (CRTP protocol >= 12),
@@ -308,8 +236,7 @@ class SwarmLink:
                     return int(bits)
                 time.sleep(0.12)   # past cflib's 0.1 s bitfield cache
             return -1
-        with self._lock:
-            return int(self._sup[i])
+        return self.states.supervisor([i])[0]
 
     def supervisor_states(self, idx, fresh: bool = False) -> list[int]:
         """Supervisor bitfields of drones idx (asked in parallel; -1: no answer). fresh on a
@@ -317,8 +244,7 @@ class SwarmLink:
         time, which a lockstep flight does not have."""
         idx = [int(i) for i in idx]
         if fresh and self.clock.lockstep:
-            with self._lock:
-                logged = [int(self._sup[i]) for i in idx]
+            logged = self.states.supervisor(idx)
             if min(logged, default=0) >= 0:
                 return logged
         out: dict[int, int] = {}
