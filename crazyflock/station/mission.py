@@ -70,17 +70,21 @@ from crazyflock.station.phases import (  # noqa: F401 -- the mission's vocabular
 )
 from crazyflock.station.plan import LAND_PATH_S, Choreo, Plan, landing_path_problem  # noqa: F401
 from crazyflock.station.safety import BLIND_STOP, DROP, ESTOP, INTERRUPT
+from crazyflock.station.takeoff import (  # noqa: F401 -- re-exported
+    TAKEOFF_GIVE_UP_S,
+    TAKEOFF_GRACE_S,
+    TAKEOFF_TOL_Z,
+    Takeoff,
+)
 
 SETTLE_S = 1.0           # after a drone is lost, the others keep flocking (around it) this long
-TAKEOFF_TOL_Z = 0.15     # m: every drone within this of the altitude before flocking starts
-TAKEOFF_GRACE_S = 0.3    # after takeoff_s, before the altitude is checked
-TAKEOFF_GIVE_UP_S = 3.0  # after takeoff_s: still not at altitude -> land
 
 
 class Mission:
-    """The state machine: the phases' shared flags (active, stopped), the takeoff and flock phases;
-    the landing (`landing.Landing`), the dropped drones (`drops.Drops`) and the hand-overs
-    (`desk.Desk`) are its parts, each called with the mission."""
+    """The state machine: the phases' shared flags (active, stopped), the flock, hover and settle
+    phases, the emergency stop; the takeoff (`takeoff.Takeoff`), the landing (`landing.Landing`),
+    the dropped drones (`drops.Drops`) and the hand-overs (`desk.Desk`) are its parts, each
+    called with the mission."""
 
     def __init__(self, n: int, labels: list[str], plan: Plan):
         self.n, self.labels, self.plan = n, list(labels), plan
@@ -96,6 +100,7 @@ class Mission:
         self._hover_leader = None
         self._interrupt_noted = False
         self._pos = np.full((n, 3), np.nan)           # the last snapshot's positions
+        self.takeoff = Takeoff()
         self.landing = Landing(n, plan)
         self.drops = Drops(n, plan)
         self.desk = dk.Desk(n, self.labels, plan, LANDED_Z)   # hand-overs, confirmed on telemetry
@@ -141,18 +146,8 @@ class Mission:
 
     # ------------------------------------------------------------------ transitions
     def start(self, now: float) -> Commands:
-        """Take off: every drone climbs to the altitude in takeoff_s (streamed from the next step),
-        or starts the takeoff trajectory now."""
-        c = Commands()
-        self.phase, self.t_phase = TAKEOFF, now
-        self.t_takeoff = now
-        up = self.plan.takeoff_traj
-        if up is not None:
-            c.takeoff_traj = list(range(self.n))
-            self.desk.ho_up.send(range(self.n), now)
-        how = f"on {up.describe()}" if up else f"in {self.plan.takeoff_s:g} s"
-        c.events.append((f"takeoff to {self.plan.altitude:g} m {how}", "info"))
-        return c
+        """Take off (`takeoff.Takeoff.start`): the climb, or the takeoff trajectory."""
+        return self.takeoff.start(self, now)
 
     def land_all(self, why: str, level: str, now: float, code: int | None = None,
                  c: Commands | None = None, planned: bool = False, apart=()) -> Commands:
@@ -216,7 +211,7 @@ class Mission:
             return self.emergency_stop(next(fd.reason for fd in findings if fd.action == ESTOP), now, c)
         for fd in findings:
             self._act(fd, snap, now, c)
-        self._takeoff(snap, now, c)
+        self.takeoff.progress(self, snap, now, c)
         self._flock(now, c)
         if self.landing.progress(self, snap, now, c):
             return c
@@ -256,25 +251,6 @@ class Mission:
         elif self.phase == TAKEOFF:
             self.land_all(fd.reason, "error", now, c=c)
         self.code = self.code or EXIT_SAFETY
-
-    def _takeoff(self, snap, now, c: Commands) -> None:
-        p = self.plan
-        if self.phase != TAKEOFF:
-            return
-        c.climb = None if p.takeoff_traj else now - self.t_phase
-        if now - self.t_phase < p.takeoff_s + TAKEOFF_GRACE_S:
-            return
-        ok = self.active & np.isfinite(snap.pos).all(1)
-        if (np.abs(snap.pos[ok, 2] - p.altitude) < TAKEOFF_TOL_Z).all():
-            self.phase, self.t_flock = FLOCK, now
-            c.reset_policy, c.climb = True, None
-            c.events.append((f"at {p.altitude:g} m: flocking behind the leader for "
-                             f"{p.leader.duration():.1f} s", "info"))
-        elif now - self.t_phase > p.takeoff_s + TAKEOFF_GIVE_UP_S:
-            bad = [self.labels[i] for i in np.flatnonzero(ok)
-                   if abs(snap.pos[i, 2] - p.altitude) >= TAKEOFF_TOL_Z]
-            self.land_all(f"takeoff did not reach {p.altitude:g} m: {', '.join(bad)}", "error", now,
-                          EXIT_SAFETY, c)
 
     def _flock(self, now, c: Commands) -> None:
         if self.phase not in POLICY_PHASES:
