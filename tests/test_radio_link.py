@@ -59,7 +59,7 @@ def test_stm_power_down_keeps_the_link():
 
 # ------------------------------------------------------------------ airtime (docs/radio.md)
 from crazyflock.radio.transport import CRAZYRADIO_TPS  # noqa: E402
-from crazyflock.station.config import Safety  # noqa: E402
+from crazyflock.station.config import DryRun, Safety  # noqa: E402
 from crazyflock.station.link import STATUS_PERIOD_MS, radio_budget  # noqa: E402
 
 SETPOINT = header(3, 0)      # legacy commander setpoint (roll, pitch, yaw, thrust: zero)
@@ -116,10 +116,12 @@ def test_the_station_radio_budget_agrees_with_the_airtime_model():
     """The station warns when a Crazyradio's plan (radio_budget: max(up, down) transactions per
     drone) passes its limit; the twin's airtime model, at that limit, loses packets exactly then:
     the largest plan within the limit misses none, one drone more misses some, at the station's
-    default limit and at the documented Crazyradio figure (red without the model: nothing is
-    ever missed)."""
+    default limit, which is the documented Crazyradio figure the dry run flies at by default
+    (500: 4 drones at 100 Hz fit, 5 do not), and at a faster dongle's 800 (red without the model:
+    nothing is ever missed)."""
+    assert Safety().radio_max_packets_per_s == DryRun().crazyradio_tps == CRAZYRADIO_TPS == 500.0
     per_drone = radio_budget(["radio://0/80/2M/E7E7E7E701"], 100.0)[0]["packets_per_s"]
-    for limit in (Safety().radio_max_packets_per_s, CRAZYRADIO_TPS):
+    for limit in (Safety().radio_max_packets_per_s, 800.0):
         fit = int(limit // per_drone)
         uris = [f"radio://0/80/2M/E7E7E7E7{i:02X}" for i in range(fit + 1)]
         assert radio_budget(uris[:fit], 100.0)[0]["packets_per_s"] <= limit
@@ -134,12 +136,51 @@ def test_the_station_radio_budget_agrees_with_the_airtime_model():
 
 
 def test_airtime_is_per_crazyradio_and_deterministic():
-    """Off by default (nothing missed however many drones share a radio); a plan over one
+    """Off unless set (nothing missed however many drones share a radio); a plan over one
     radio's budget fits on two; the same run twice misses the same packets (lockstep)."""
     assert _misses(12, None)[0] == 0
-    assert _misses(8, 800.0, radios=2)[0] == 0
-    a, b = _fly_stream(8, 800.0), _fly_stream(8, 800.0)
-    assert a[:2] == b[:2] and sum(a[1]) < a[4] * 8     # the log blocks past the share are lost
+    assert _misses(8, 500.0, radios=2)[0] == 0
+    a, b = _fly_stream(5, 500.0), _fly_stream(5, 500.0)
+    assert a[:2] == b[:2] and sum(a[1]) < a[4] * 5     # the log blocks past the share are lost
+    assert all(u == a[3] for u in a[0])                 # every setpoint arrived
+
+
+def test_a_burst_of_commands_past_the_share_is_late_not_lost():
+    """cflib's RadioDriver.send_packet blocks while its one-packet out queue is full, so on a
+    Crazyradio a burst of commands (a land re-sent behind a position setpoint, then two
+    notify_setpoint_stop: five packets in one tick, as the station's landing sends them) waits
+    for airtime, it is not dropped: every one reaches the firmware, counted late, and the airtime
+    it owes is paid by the link's next log packets (lost, counted). Red before: the last packets
+    of every burst were refused, the same ones each time, and no landing of three drones on a
+    dongle at 500/s was ever confirmed."""
+    radio = MockRadio(seed=0, lockstep=True)
+    try:
+        uris = [f"radio://0/80/2M/E7E7E7E7{i:02X}" for i in range(3)]
+        for i, u in enumerate(uris):
+            radio.add_drone(u, position=(i * 0.5, 0.0))
+        radio.transport.set_airtime(CRAZYRADIO_TPS, radio.tick_s)
+        got = [[] for _ in uris]
+        links = [radio.open_link(d, lambda h, p, g=g: g.append(h)) for d, g in zip(radio.drones, got)]
+        HL = header(8, 0)
+        for _ in range(20):                      # a quiet link: its credit saved up
+            radio.step()
+        rx0 = [d.rx_total for d in radio.drones]
+        for ln in links:                         # one tick's burst per drone
+            for h in (SETPOINT, HL, HL, header(7, 1), header(7, 1)):
+                ln.send(h, bytes(14 if h == SETPOINT else 8))
+        radio.step()
+        for _ in range(3):                       # the state block of the next ticks
+            with radio.transport.lock:
+                for d in radio.drones:
+                    radio.transport.downlink(d, LOG_DATA, bytes(8))
+            radio.step()
+        air = radio.transport.airtime
+        assert [d.rx_total - r for d, r in zip(radio.drones, rx0)] == [5, 5, 5]
+        assert air.late == sum(ln.air.late_up for ln in links) > 0
+        assert air.refused[0] == 0 and air.refused[1] > 0          # the downlink paid
+        assert sum(g.count(LOG_DATA) for g in got) == 9 - air.refused[1]
+    finally:
+        radio.close()
 
 
 # ------------------------------------------------------------------ power cycles (radio/power.py)
