@@ -18,6 +18,14 @@ SIM_MAX_TRIALS = 10_000          # `sim --trials`: episodes in one batch
 SIM_MAX_PAIRS = 20_000_000       # trials x n^2: the batch's pairwise arrays (~160 MB float64 each)
 SIM_MAX_STEPS = 100_000          # `sim --steps`: 1000 s at the paper's dt = 0.01 s
 MAX_LATENCY_TICKS = 100          # message latency (flight file comm.latency_ticks, `sim --latency`)
+# Crazyradio transactions per second (one uplink packet, or an empty poll, and its ACK, which
+# carries at most one downlink packet): "about 500 packets per second" (Bitcraze wiki, Crazyradio
+# USB and radio protocol; no buffering in the dongle, each packet's ACK goes back over USB before
+# the next is sent): the legacy USB protocol cflib 0.1.34 speaks. Crazyradio 2.0's inline mode
+# (firmware 5.1, not used by cflib 0.1.34) reaches ~1300 in total. Sources: docs/radio.md,
+# "Airtime". The station's radio-budget warning (safety.radio_max_packets_per_s) and the dry run's
+# airtime model (dry_run.crazyradio_tps) both default to it.
+CRAZYRADIO_TPS = 500.0
 
 
 def check_seed(value, where: str) -> int:

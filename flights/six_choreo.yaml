@@ -9,12 +9,14 @@ name: six_choreo
 description: six drones, trajectory takeoff and landing, a poly-trajectory leader over one post
 
 drones:                       # start: where each drone sits before takeoff (checked in preflight)
+  # two Crazyradios, three drones each (330 transactions/s of a dongle's ~500 at 100 Hz: docs/hardware.md,
+  # "Radio budget"), one channel per radio; six on one dongle lose packets and fail preflight
   - {uri: radio://0/80/2M/E7E7E7E701, start: [-1.80, -0.30], type: cf21_lighthouse}
   - {uri: radio://0/80/2M/E7E7E7E702, start: [-1.80,  0.00], type: cf21_lighthouse}
   - {uri: radio://0/80/2M/E7E7E7E703, start: [-1.80,  0.30], type: cf21_lighthouse}
-  - {uri: radio://0/80/2M/E7E7E7E704, start: [-1.50, -0.30], type: cf21_lighthouse}
-  - {uri: radio://0/80/2M/E7E7E7E705, start: [-1.50,  0.00], type: cf21_lighthouse}
-  - {uri: radio://0/80/2M/E7E7E7E706, start: [-1.50,  0.30], type: cf21_lighthouse}
+  - {uri: radio://1/60/2M/E7E7E7E704, start: [-1.50, -0.30], type: cf21_lighthouse}
+  - {uri: radio://1/60/2M/E7E7E7E705, start: [-1.50,  0.00], type: cf21_lighthouse}
+  - {uri: radio://1/60/2M/E7E7E7E706, start: [-1.50,  0.30], type: cf21_lighthouse}
 
 arena:                        # geofence: leaving this box lands the flight (5 x 5 m, 2 base stations)
   min: [-2.5, -2.5, 0.0]
@@ -64,7 +66,7 @@ safety:
   start_tolerance_m: 0.3      # preflight: each drone within this of its start
   max_position_variance: 0.01 # kalman.varPX/varPY above this (m^2): position lost
   min_base_stations: 1
-  radio_max_packets_per_s: 800
+  radio_max_packets_per_s: 500 # per Crazyradio: the legacy protocol's documented figure (warns above)
   max_link_delay_ms: 30         # one-way link delay (echo round trip / 2) above this: no flight / land
   on_position_lost: stop       # Lighthouse lost: stop that drone's motors (or: land, blind)
 
@@ -72,6 +74,7 @@ firmware_params: ../firmware_params/cf21_lighthouse.yaml
 
 dry_run:                      # only with --dry-run: the mock radio's noise and faults
   seed: 0
+  crazyradio_tps: 500         # each Crazyradio's transactions/s, shared by its drones (0: unlimited)
   battery_v: 4.1
   all: {position_noise_m: 0.002, latency_ms: 2.0, jitter_ms: 1.0}
   drones: {}

@@ -1,6 +1,7 @@
 # A 20-drone flight for the mock radio only (simulation_only: refuses to fly without --dry-run).
 # The training scenario's layout at frame.scale 1.25 (the policy's spacing 25 % wider in the room;
-# the world leader's 1 m/s is 0.8 m/s for the policy) through two posts. Four Crazyradios (radio://0..3, five drones each: ~550 packets/s per radio at 100 Hz).
+# the world leader's 1 m/s is 0.8 m/s for the policy) through two posts. Five Crazyradios (radio://0..4,
+# four drones each: ~440 packets/s per radio at 100 Hz, under the ~500 a dongle carries), one channel each.
 #   crazyflock fly flights/swarm20_sim.yaml --dry-run
 name: swarm20_sim
 description: 20 simulated drones, two obstacles, scale 1.25 (the training scenario's layout, tuned for the firmware loop)
@@ -10,22 +11,22 @@ drones:
   - {uri: radio://0/20/2M/E7E7E7E702, start: [-5.00, -0.30]}
   - {uri: radio://0/20/2M/E7E7E7E703, start: [-5.00, 0.30]}
   - {uri: radio://0/20/2M/E7E7E7E704, start: [-5.00, 0.90]}
-  - {uri: radio://0/20/2M/E7E7E7E705, start: [-4.40, -0.90]}
-  - {uri: radio://1/40/2M/E7E7E7E706, start: [-4.40, -0.30]}
-  - {uri: radio://1/40/2M/E7E7E7E707, start: [-4.40, 0.30]}
-  - {uri: radio://1/40/2M/E7E7E7E708, start: [-4.40, 0.90]}
-  - {uri: radio://1/40/2M/E7E7E7E709, start: [-3.80, -0.90]}
-  - {uri: radio://1/40/2M/E7E7E7E70A, start: [-3.80, -0.30]}
-  - {uri: radio://2/60/2M/E7E7E7E70B, start: [-3.80, 0.30]}
-  - {uri: radio://2/60/2M/E7E7E7E70C, start: [-3.80, 0.90]}
-  - {uri: radio://2/60/2M/E7E7E7E70D, start: [-3.20, -0.90]}
-  - {uri: radio://2/60/2M/E7E7E7E70E, start: [-3.20, -0.30]}
-  - {uri: radio://2/60/2M/E7E7E7E70F, start: [-3.20, 0.30]}
-  - {uri: radio://3/80/2M/E7E7E7E710, start: [-3.20, 0.90]}
-  - {uri: radio://3/80/2M/E7E7E7E711, start: [-2.60, -0.90]}
-  - {uri: radio://3/80/2M/E7E7E7E712, start: [-2.60, -0.30]}
-  - {uri: radio://3/80/2M/E7E7E7E713, start: [-2.60, 0.30]}
-  - {uri: radio://3/80/2M/E7E7E7E714, start: [-2.60, 0.90]}
+  - {uri: radio://1/35/2M/E7E7E7E705, start: [-4.40, -0.90]}
+  - {uri: radio://1/35/2M/E7E7E7E706, start: [-4.40, -0.30]}
+  - {uri: radio://1/35/2M/E7E7E7E707, start: [-4.40, 0.30]}
+  - {uri: radio://1/35/2M/E7E7E7E708, start: [-4.40, 0.90]}
+  - {uri: radio://2/50/2M/E7E7E7E709, start: [-3.80, -0.90]}
+  - {uri: radio://2/50/2M/E7E7E7E70A, start: [-3.80, -0.30]}
+  - {uri: radio://2/50/2M/E7E7E7E70B, start: [-3.80, 0.30]}
+  - {uri: radio://2/50/2M/E7E7E7E70C, start: [-3.80, 0.90]}
+  - {uri: radio://3/65/2M/E7E7E7E70D, start: [-3.20, -0.90]}
+  - {uri: radio://3/65/2M/E7E7E7E70E, start: [-3.20, -0.30]}
+  - {uri: radio://3/65/2M/E7E7E7E70F, start: [-3.20, 0.30]}
+  - {uri: radio://3/65/2M/E7E7E7E710, start: [-3.20, 0.90]}
+  - {uri: radio://4/80/2M/E7E7E7E711, start: [-2.60, -0.90]}
+  - {uri: radio://4/80/2M/E7E7E7E712, start: [-2.60, -0.30]}
+  - {uri: radio://4/80/2M/E7E7E7E713, start: [-2.60, 0.30]}
+  - {uri: radio://4/80/2M/E7E7E7E714, start: [-2.60, 0.90]}
 arena: {min: [-6.0, -3.0, 0.0], max: [6.0, 3.0, 2.0]}
 obstacles:
   - {center: [-0.8, 0.0], radius: 0.5}

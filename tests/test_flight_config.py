@@ -14,6 +14,7 @@ from test_fly import PARAMS, SIX, linear_policy  # noqa: E402
 
 from crazyflock.cli import main  # noqa: E402
 from crazyflock.station.config import load_flight  # noqa: E402
+from crazyflock.station.link import radio_budget  # noqa: E402
 
 pytest.importorskip("onnx")
 
@@ -122,6 +123,14 @@ CASES = [
     ("fault for a stranger", lambda d: d["dry_run"]["drones"].update(
         {"radio://0/80/2M/E7E7E7E799": {"uplink_loss": 0.1}}),
      "dry_run.drones.radio://0/80/2M/E7E7E7E799: not one of this flight's drones"),
+    ("negative airtime", lambda d: d["dry_run"].update(crazyradio_tps=-1),
+     "dry_run.crazyradio_tps: Input should be greater than or equal to 0 (got -1)"),
+    ("a quoted airtime", lambda d: d["dry_run"].update(crazyradio_tps="500"),
+     "dry_run.crazyradio_tps: Input should be a valid number (got '500')"),
+    ("airtime without a bound", lambda d: d["dry_run"].update(crazyradio_tps=float("inf")),
+     "dry_run.crazyradio_tps: Input should be a finite number"),
+    ("unknown dry-run key", lambda d: d["dry_run"].update(crazyradio=500),
+     "dry_run.crazyradio: unknown key (expected one of: seed, battery_v, crazyradio_tps, all, drones)"),
     ("unknown fault", lambda d: d["dry_run"]["all"].update(uplink_los=0.1),
      "dry_run.all.uplink_los: unknown key (expected one of: uplink_loss, downlink_loss, "
      "latency_ms, jitter_ms, link_drop_at_s, lighthouse_dropout_at_s, lighthouse_dropout_s, "
@@ -228,6 +237,12 @@ def test_shipped_flights_are_valid(name):
     fl = load_flight(SIX.parent / f"{name}.yaml", load_model=False)
     assert fl.n == {"six_obstacle": 6, "hover_check": 1, "swarm20_sim": 20, "six_choreo": 6}[name]
     assert fl.leader.duration() > 0
+    # each Crazyradio within the station's budget (so within the dry run's airtime, both 500 /s):
+    # at most 4 drones at 100 Hz on a dongle, one channel per dongle
+    assert fl.spec.dry_run.crazyradio_tps == fl.spec.safety.radio_max_packets_per_s == 500.0
+    for r in radio_budget(fl.uris, fl.spec.control.rate_hz):
+        assert r["packets_per_s"] <= fl.spec.safety.radio_max_packets_per_s, (name, r)
+        assert len(r["channels"]) == 1, (name, r)
 
 
 def test_frame_mapping_scales_positions_velocities_and_obstacles(tmp_path, model):

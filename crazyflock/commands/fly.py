@@ -211,15 +211,23 @@ def _mock_radio(args, flight):
     cflib.crtp.init_drivers()
     if not args.dry_run:
         return None
+    return dry_run_radio(flight, lockstep=args.lockstep, where=f"{args.flight}:dry_run").install()
+
+
+def dry_run_radio(flight, *, lockstep: bool, seed: int | None = None, where: str = "dry_run"):
+    """The mock radio a dry run of `flight` flies on (not installed): a twin of each drone on its
+    start spot with the file's battery and faults, and each Crazyradio's airtime shared among its
+    drones at `dry_run.crazyradio_tps` (0: unlimited). `seed`: the file's unless given. The one
+    home for `crazyflock fly --dry-run` and the tools that fly a flight file on the twin."""
     from crazyflock.radio import FaultConfig, MockRadio
 
     spec = flight.spec
-    radio = MockRadio(seed=spec.dry_run.seed, lockstep=args.lockstep)
+    radio = MockRadio(seed=spec.dry_run.seed if seed is None else seed, lockstep=lockstep)
+    radio.transport.set_airtime(spec.dry_run.crazyradio_tps or None, radio.tick_s)
     for d in spec.drones:
-        faults = FaultConfig.from_dict(flight.faults_for(d.uri), where=f"{args.flight}:dry_run")
+        faults = FaultConfig.from_dict(flight.faults_for(d.uri), where=where)
         radio.add_drone(d.uri, position=(d.start[0], d.start[1], 0.0), yaw=d.yaw_deg,
                         battery_v=spec.dry_run.battery_v, faults=faults)
-    radio.install()
     return radio
 
 

@@ -23,7 +23,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator
 
 from crazyflock.errors import UserError
-from crazyflock.limits import MAX_DRONES, MAX_LATENCY_TICKS, SEED_MAX, WORLD_LIMIT_M
+from crazyflock.limits import CRAZYRADIO_TPS, MAX_DRONES, MAX_LATENCY_TICKS, SEED_MAX, WORLD_LIMIT_M
 from crazyflock.safe_yaml import read_yaml
 from crazyflock.station.config_checks import (  # noqa: F401 -- LANDING_MARGIN_S re-exported
     LANDING_MARGIN_S,
@@ -177,7 +177,13 @@ class Safety(_Strict):
     max_position_variance: Num(gt=0.0, le=10.0) = 0.01
     min_base_stations: Int(ge=0, le=16) = 1
     estimator_timeout_s: Num(gt=0.0, le=120.0) = 15.0
-    radio_max_packets_per_s: Num(gt=0.0, le=10000.0) = 800.0
+    # radio transactions per second per Crazyradio above which the station warns before it
+    # connects (station/link.py radio_budget): the documented figure of the legacy Crazyradio
+    # protocol cflib 0.1.34 speaks (CRAZYRADIO_TPS, 500; sources in docs/radio.md "Airtime"), the
+    # figure the dry run's airtime model flies at, so a plan the station passes is one the dry
+    # run flies without lost packets. A faster dongle / protocol (Crazyradio 2.0 inline mode):
+    # raise it; only a warning, never a refusal
+    radio_max_packets_per_s: Num(gt=0.0, le=10000.0) = CRAZYRADIO_TPS
     # the measured one-way link delay (half the least echo round trip, station/link.py) above
     # which preflight refuses and a flight lands: the learned flocks breach the separation limit
     # with 40 ms more (docs/flying.md); the dry runs measure 2.5 ms (real time) / 5 ms (lockstep),
@@ -209,9 +215,14 @@ class Faults(_Strict):
 
 
 class DryRun(_Strict):
-    """Only used with --dry-run: the mock radio's seed, battery and faults (all < drone)."""
+    """Only used with --dry-run: the mock radio's seed, battery, airtime and faults (all < drone)."""
     seed: Seed = 0
     battery_v: Num(ge=3.0, le=4.3) = 4.1
+    # transactions per second each Crazyradio (the dongle index of radio://<dongle>/...) shares
+    # among its drones' links (docs/radio.md, "Airtime"): the legacy protocol's documented 500
+    # by default, so a plan over budget loses packets in the dry run as it would in the air;
+    # 0: unlimited (every link its own radio)
+    crazyradio_tps: Num(ge=0.0, le=100000.0) = CRAZYRADIO_TPS
     all: Faults = Faults()
     drones: dict[str, Faults] = {}
 

@@ -1,7 +1,7 @@
 """The flight sequence: the units of the station, wired together.
 
-setup (station/setup.py: connect, cached TOCs -> firmware params, read back -> trajectory upload
--> log blocks -> preflight -> radio budget -> arm) -> takeoff and the tick loop at the control
+setup (station/setup.py: radio budget -> connect, cached TOCs -> firmware params, read back ->
+trajectory upload -> log blocks -> preflight -> arm) -> takeoff and the tick loop at the control
 rate (station/loop.py) -> the verdict and summary (station/outcome.py) -> disarm -> close links.
 
 Each tick: clock -> link.snapshot() -> safety findings (and the operator's) -> mission.step()
@@ -135,6 +135,7 @@ class FlightRunner:
         su = self.setup
         su.check_stop()
         self._announce()
+        su.radio_budget()                  # before the failure it predicts (nothing connected yet)
         self._stage("connect")
         su.connect()
         su.check_stop()
@@ -146,7 +147,6 @@ class FlightRunner:
         self._stage("preflight")
         su.preflight()
         su.check_stop()
-        su.radio_budget()
         self._stage("arm")
         su.arm()
         su.check_stop()

@@ -134,10 +134,10 @@ def reset_estimators(link, clock, timeout_s: float, stop) -> list[int]:
     while clock.now() < end and not stop():
         clock.sleep(VAR_SAMPLE_S)
         hist = np.vstack([hist[1:], link.snapshot().var[None, :]])
-        spread = np.nanmax(hist, 0) - np.nanmin(hist, 0)
+        spread = hist.max(0) - hist.min(0)        # NaN (no sample yet) never converges
         if (np.isfinite(hist).all(0) & (spread < VAR_SPREAD)).all():
             return []
-    spread = np.nanmax(hist, 0) - np.nanmin(hist, 0)
+    spread = hist.max(0) - hist.min(0)
     return [int(i) for i in np.flatnonzero(~(np.isfinite(hist).all(0) & (spread < VAR_SPREAD)))]
 
 

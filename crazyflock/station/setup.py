@@ -1,8 +1,10 @@
 """The flight's setup stages before takeoff, and the disarm after it.
 
+radio budget (from the URIs and the rate alone: it speaks before the failure it predicts) ->
 connect (parallel, cached TOCs) -> firmware params (write, read back) -> trajectory upload ->
-log blocks -> preflight (firmware, base stations, estimators, ground checks) -> radio budget ->
-arm. Each stage either passes or raises `Abort` naming the drones that failed: nothing has flown.
+log blocks -> preflight (firmware, base stations, estimators, ground checks) -> arm. Each stage
+either passes or raises `Abort` naming the drones that failed: nothing has flown; a setup failure
+with a Crazyradio over its budget says so.
 The disarm at the end of a flight touches only drones confirmed on the ground.
 """
 
@@ -37,6 +39,7 @@ class FlightSetup:
         self.link: SwarmLink | None = None
         self.fleet: Fleet | None = None
         self.armed = False
+        self.over_budget: list[str] = []   # Crazyradios above the safe rate (radio_budget)
 
     def attach(self, link, fleet) -> None:
         """A swarm connected, set up and armed elsewhere (`FlightRunner.fly_connected`)."""
@@ -56,7 +59,14 @@ class FlightSetup:
             for uri, exc in errors.items():
                 self.event(f"{self.labels[self.f.uris.index(uri)]} ({uri}): {what}: {_msg(exc)}",
                            "error")
-            raise Abort(f"{what} failed for {len(errors)} of {self.n} drones: nothing flew", code)
+            raise self.abort(f"{what} failed for {len(errors)} of {self.n} drones: nothing flew", code)
+
+    def abort(self, msg: str, code=EXIT_SETUP) -> Abort:
+        """A setup failure; with a Crazyradio over its radio budget, the likely cause named."""
+        if self.over_budget:
+            msg += (f" ({'; '.join(self.over_budget)}: over the radio budget, packets are lost; "
+                    "see the warning before connect)")
+        return Abort(msg, code)
 
     # ------------------------------------------------------------------ the stages
     def connect(self) -> None:
@@ -104,13 +114,16 @@ class FlightSetup:
         s, link = self.spec.safety, self.link
         self.event("preflight: resetting estimators and waiting for convergence")
         slow = pf.reset_estimators(link, self.clock, s.estimator_timeout_s, self.stopping)
+        var = link.snapshot().var
         self.fail("preflight", {self.f.uris[i]: RuntimeError(
             f"estimator did not converge within {s.estimator_timeout_s:g} s (base stations "
-            "visible? geometry calibrated?)") for i in slow})
+            "visible? geometry calibrated?)" if np.isfinite(var[i]) else
+            f"no position variance (status log block) arrived within {s.estimator_timeout_s:g} s "
+            "after the estimator reset (lost on the link?)") for i in slow})
         if not pf.wait_states(link, self.clock, 3.0, self.stopping):
             self.check_stop()
             missing = [self.labels[i] for i in np.flatnonzero(~np.isfinite(link.snapshot().vbat))]
-            raise Abort(f"preflight: no state/status log data from {', '.join(missing)}", EXIT_SETUP)
+            raise self.abort(f"preflight: no state/status log data from {', '.join(missing)}")
 
     def _ground_checks(self) -> None:
         """A few fresh samples after the reset (and the link delay timed), then every drone
@@ -125,7 +138,7 @@ class FlightSetup:
         if problems:
             for p in problems:
                 self.event(f"preflight: {p}", "error")
-            raise Abort(f"preflight failed ({len(problems)} problems): nothing flew", EXIT_SETUP)
+            raise self.abort(f"preflight failed ({len(problems)} problems): nothing flew")
         self.event(f"preflight passed: {self.n} drones, battery {np.nanmin(snap.vbat):.2f}-"
                    f"{np.nanmax(snap.vbat):.2f} V, position variance <= {np.nanmax(snap.var):.2g} m^2")
 
@@ -145,6 +158,9 @@ class FlightSetup:
         self.rec.viz_call("base_stations", self.rec.t(), lab, geos, frame=False)
 
     def radio_budget(self) -> None:
+        """Transactions per second per Crazyradio against `safety.radio_max_packets_per_s`, before
+        anything connects (it needs only the URIs and the rate): a warning, never a refusal (a
+        faster dongle or protocol may carry more: the limit is the flight file's)."""
         s, rate = self.spec.safety, self.spec.control.rate_hz
         budget = radio_budget(self.f.uris, rate)
         for r in budget:
@@ -152,8 +168,12 @@ class FlightSetup:
                    f"{', '.join(map(str, r['channels']))}: about {r['packets_per_s']:.0f} packets/s "
                    f"(safe limit {s.radio_max_packets_per_s:g})")
             over = r["packets_per_s"] > s.radio_max_packets_per_s
-            self.event(txt + (": ABOVE the safe rate, expect lost packets; split the drones over "
-                              "more Crazyradios or lower the rate" if over else ""),
+            if over:
+                self.over_budget.append(f"Crazyradio {r['radio']} {r['packets_per_s']:.0f} > "
+                                        f"{s.radio_max_packets_per_s:g} packets/s")
+            self.event(txt + (": ABOVE the safe rate, expect lost packets (setup may fail); split "
+                              "the drones over more Crazyradios or lower the rate (a faster dongle: "
+                              "raise safety.radio_max_packets_per_s)" if over else ""),
                        "warning" if over else "info")
             if len(r["channels"]) > 1:
                 self.event(f"Crazyradio {r['radio']} serves several channels: each switch costs "
