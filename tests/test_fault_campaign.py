@@ -152,7 +152,7 @@ def _flight_file(d: Path, spec: dict, sc: Scenario) -> Path:
 class Harness:
     """Injects the scenario's interrupts and bursts at their moments; tracks the highest drone."""
 
-    MARKS = {"params": "connected ", "arm": "Crazyradio ", "takeoff": "takeoff to ",
+    MARKS = {"params": "connected ", "arm": "arming ", "takeoff": "takeoff to ",
              "flock": "flocking behind", "hover": "hovering", "land": "landing all drones"}
 
     def __init__(self, sc: Scenario, radio, clock):

@@ -566,6 +566,68 @@ def test_a_slow_link_is_refused_before_takeoff(tmp_mod, model, cache, fly_here):
     assert all(not st["motors_on"] and not st["armed"] and st["pos"][2] < 0.05 for st in r.truth)
 
 
+ONE_DONGLE = "radio://0/80/2M/E7E7E7E7"
+
+
+@pytest.mark.parametrize("case", ["one dongle", "one dongle, unlimited", "two dongles"])
+def test_a_crazyradio_over_its_budget_does_not_fly(tmp_mod, model, cache, fly_here, monkeypatch, case):
+    """Airtime on by default in a dry run (dry_run.crazyradio_tps 500, the station's limit too):
+    six drones on ONE Crazyradio at 100 Hz (660 transactions/s) get the budget warning before
+    anything connects, lose their log data on the twin and do not fly (exit 3, the reason names
+    the radio; on the mock's ground truth no motor ever ran); the same six with
+    `dry_run.crazyradio_tps: 0` (every link its own radio, the old dry run) fly; split over two
+    Crazyradios (the shipped files' URIs, 330/s each) they fly with the model on, no warning."""
+    from crazyflock.commands import fly as fly_cmd
+
+    seen = {"motors": False, "radio": None}
+    runner_of = fly_cmd._runner
+
+    def watched(args, flight, log_dir, viz, radio, operator):
+        runner = runner_of(args, flight, log_dir, viz, radio, operator)
+        seen["radio"] = radio
+
+        def motors(now):
+            seen["motors"] = seen["motors"] or bool(radio.f.motors.any())
+        runner.clock.hooks.append(motors)
+        return runner
+    monkeypatch.setattr(fly_cmd, "_runner", watched)
+    over = {"name": "budget_" + case.replace(" ", "_").replace(",", "")}
+    if case.startswith("one dongle"):
+        spec = yaml.safe_load(SIX.read_text())
+        over["drones"] = [dict(d, uri=ONE_DONGLE + d["uri"][-2:]) for d in spec["drones"]]
+    if case == "one dongle":
+        over["safety"] = {"estimator_timeout_s": 4.0}       # (quicker to give up)
+    if case.endswith("unlimited"):
+        over["dry_run"] = {"crazyradio_tps": 0}
+    path = test_flight(tmp_mod, model, **over)
+    log = tmp_mod / f"log_{over['name']}"
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    s = json.loads((log / "summary.json").read_text())
+    air = seen["radio"].transport.airtime
+    warning = ("Crazyradio 0: 6 drones on channel(s) 80: about 660 packets/s (safe limit 500): "
+               "ABOVE the safe rate")
+    if case == "two dongles":
+        assert air.per_tick == 5.0                         # on: 500/s in 10 ms ticks
+        assert "ABOVE the safe rate" not in r.stdout
+        assert [b["drones"] for b in s["radio_budget"]] == [3, 3]
+    else:
+        assert r.stdout.index(warning) < r.stdout.index("connected 6 drones"), r.stdout[:3000]
+    if case == "one dongle":
+        assert r.returncode == 3, r.stdout[-3000:] + r.stderr[-3000:]
+        assert s["took_off"] is False and s["reason"].startswith("preflight failed")
+        assert "Crazyradio 0 660 > 500 packets/s: over the radio budget" in s["reason"]
+        assert "no position variance (status log block) arrived" in r.stdout
+        assert air.refused[1] > 0                          # the twin lost the log data
+        assert not seen["motors"]                          # ground truth: no motor ever ran
+        assert all(not st["motors_on"] and not st["armed"] and st["pos"][2] < 0.05 for st in r.truth)
+        return
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    assert s["completed"] is True and s["landed"] == 6
+    if case.endswith("unlimited"):
+        assert air.per_tick == 0 and air.refused == [0, 0] and air.late == 0
+    judge(s, r.truth, r.labels, None, s["reason"])          # all down, motors off, no contact
+
+
 def test_real_flight_asks_for_confirmation(tmp_mod, model, cache):
     path = test_flight(tmp_mod, model, name="real")
     r = subprocess.run([sys.executable, "-m", "crazyflock.cli", "fly", str(path)],
@@ -637,7 +699,7 @@ def test_lighthouse_dropout_drops_that_drone(tmp_mod, model, cache, action, fly_
     while the summary, counted from estimates, said collisions 0: judged on ground truth here."""
     path = test_flight(tmp_mod, model, name=f"lhdrop_{action}",
                        safety={"on_position_lost": action}, dry_run={"drones": {
-                           "radio://0/80/2M/E7E7E7E705": {"lighthouse_dropout_at_s": 12.0,
+                           "radio://1/60/2M/E7E7E7E705": {"lighthouse_dropout_at_s": 12.0,
                                                           "lighthouse_dropout_s": 30.0}}})
     log = tmp_mod / f"log_lhdrop_{action}"
     r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)

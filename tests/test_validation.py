@@ -176,7 +176,7 @@ def test_drone_names_follow_the_flight_files_order(tmp_path, models):
     spec = yaml.safe_load(SIX.read_text())
     addresses = ["E7E7E7E7A0", "E7E7E7E710", "E7E7E7E701", "E7E7E7E7FF", "E7E7E7E705", "E7E7E7E702"]
     for d, a in zip(spec["drones"], addresses):
-        d["uri"] = f"radio://0/80/2M/{a}"
+        d["uri"] = f"{d['uri'].rsplit('/', 1)[0]}/{a}"     # the same Crazyradio, another address
     spec["drones"][3]["name"] = "left_wing"
     p = flight_file(tmp_path, models["ok"], drones=spec["drones"])
     flight = load_flight(p, load_model=False)
@@ -192,7 +192,7 @@ def test_a_dry_run_prints_and_logs_the_names(tmp_path, models, fly_here):  # noq
     the events and the summary say cf01.. / left_wing, never a bare radio address."""
     addresses = ["E7E7E7E7A0", "E7E7E7E710", "E7E7E7E701", "E7E7E7E7FF", "E7E7E7E705", "E7E7E7E702"]
     spec = yaml.safe_load(SIX.read_text())
-    drones = [dict(d, uri=f"radio://0/80/2M/{a}") for d, a in zip(spec["drones"], addresses)]
+    drones = [dict(d, uri=f"{d['uri'].rsplit('/', 1)[0]}/{a}") for d, a in zip(spec["drones"], addresses)]
     drones[3]["name"] = "left_wing"
     lost = drones[3]["uri"]
     path = test_flight(tmp_path, models["ok"], name="names", drones=drones,

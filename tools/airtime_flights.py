@@ -1,12 +1,13 @@
-"""The shipped flights in a lockstep dry run with the airtime model on (docs/radio.md, "Airtime").
+"""The shipped flights in lockstep dry runs, with each Crazyradio's airtime (docs/radio.md, "Airtime").
 
-    .venv/bin/python tools/airtime_flights.py [--tps 500] [FLIGHT ...]   # default: flights/*.yaml
+    .venv/bin/python tools/airtime_flights.py [--tps TPS] [FLIGHT ...]   # default: flights/*.yaml
 
-Each flight is flown as `crazyflock fly FLIGHT --dry-run --lockstep` would fly it, but on a mock
-radio whose links of one Crazyradio share `--tps` transactions per second
-(`Transport.set_airtime`); prints per flight the station's verdict (exit code, completed, reason),
-the state packets it lost, dmin, and the packets the airtime model refused each way. Nothing is
-written outside a temporary folder.
+Each flight is flown as `crazyflock fly FLIGHT --dry-run --lockstep` flies it: on the flight
+file's own airtime (`dry_run.crazyradio_tps`, 500 by default) unless `--tps` gives another figure
+for every file (0: off, every link its own radio). Prints per flight the airtime flown, the
+station's verdict (exit code, completed, reason), the state packets it lost, dmin, the packets the
+airtime model refused each way and the uplink packets it carried late (on owed airtime). Nothing
+is written outside a temporary folder.
 """
 
 from __future__ import annotations
@@ -19,24 +20,25 @@ import sys
 import tempfile
 from pathlib import Path
 
-import crazyflock.radio as radio_pkg
 from crazyflock import cli
-from crazyflock.radio.mock import MockRadio
+from crazyflock.commands import fly as fly_cmd
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def flown(flight: Path, tps: float | None, log_dir: Path) -> tuple[dict, list]:
+def flown(flight: Path, tps: float | None, log_dir: Path) -> tuple[dict, list, int, float]:
+    """(summary.json, refused [up, down], uplink carried late, transactions/s flown)."""
     radios = []
+    real = fly_cmd.dry_run_radio
 
-    class AirtimeRadio(MockRadio):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            if tps:
-                self.transport.set_airtime(tps, self.tick_s)
-            radios.append(self)
+    def radio_with(fl, **kw):
+        radio = real(fl, **kw)
+        if tps is not None:
+            radio.transport.set_airtime(tps or None, radio.tick_s)
+        radios.append(radio)
+        return radio
 
-    real, radio_pkg.MockRadio = radio_pkg.MockRadio, AirtimeRadio
+    fly_cmd.dry_run_radio = radio_with
     try:
         with contextlib.redirect_stdout(io.StringIO()):
             cli.main(["fly", str(flight), "--dry-run", "--lockstep", "--no-rerun-save",
@@ -44,27 +46,32 @@ def flown(flight: Path, tps: float | None, log_dir: Path) -> tuple[dict, list]:
     except SystemExit:
         pass
     finally:
-        radio_pkg.MockRadio = real
-    refused = radios[0].transport.airtime.refused if radios else [0, 0]
-    return json.loads((log_dir / "summary.json").read_text()), refused
+        fly_cmd.dry_run_radio = real
+    air = radios[0].transport.airtime if radios else None
+    flown_tps = air.per_tick / air.tick_s if air else float("nan")
+    return (json.loads((log_dir / "summary.json").read_text()), air.refused if air else [0, 0],
+            air.late if air else 0, flown_tps)
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("flights", nargs="*", type=Path)
-    ap.add_argument("--tps", type=float, default=500.0,
-                    help="transactions per second per Crazyradio (0: off)")
+    ap.add_argument("--tps", type=float, default=None,
+                    help="transactions per second per Crazyradio for every file (0: off; "
+                         "default: each file's dry_run.crazyradio_tps)")
     args = ap.parse_args(argv)
     flights = args.flights or sorted((ROOT / "flights").glob("*.yaml"))
-    print(f"airtime {args.tps:g} transactions/s per Crazyradio, lockstep dry runs\n")
-    print("| flight | exit | completed | reason | state packets lost | dmin m | refused up / down |")
-    print("|---|---|---|---|---|---|---|")
+    which = "each file's dry_run.crazyradio_tps" if args.tps is None else f"--tps {args.tps:g}"
+    print(f"airtime per Crazyradio: {which}; lockstep dry runs\n")
+    print("| flight | tps | exit | completed | reason | state packets lost | dmin m | "
+          "refused up / down | uplink late |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for flight in flights:
         with tempfile.TemporaryDirectory(prefix="airtime_") as tmp:
-            s, refused = flown(flight, args.tps or None, Path(tmp) / "log")
-        print(f"| {flight.stem} | {s.get('exit_code')} | {s.get('completed')} | {s.get('reason')} | "
-              f"{s.get('packets_lost')} of {s.get('packets_sent', '?')} | {s.get('dmin')} | "
-              f"{refused[0]} / {refused[1]} |", flush=True)
+            s, refused, late, tps = flown(flight, args.tps, Path(tmp) / "log")
+        print(f"| {flight.stem} | {tps:g} | {s.get('exit_code')} | {s.get('completed')} | "
+              f"{s.get('reason')} | {s.get('packets_lost')} of {s.get('packets_sent', '?')} | "
+              f"{s.get('dmin')} | {refused[0]} / {refused[1]} | {late} |", flush=True)
     return 0
 
 

@@ -19,7 +19,7 @@ import numpy as np
 def main(argv=None) -> None:
     import cflib.crtp
 
-    from crazyflock.radio import FaultConfig, MockRadio
+    from crazyflock.commands.fly import dry_run_radio
     from crazyflock.station.clock import LockstepClock
     from crazyflock.station.config import load_flight
     from crazyflock.station.flight import FlightRunner
@@ -29,11 +29,7 @@ def main(argv=None) -> None:
     fl = load_flight(ap.parse_args(argv).flight)
     trajs = dict(fl.uploads)
     cflib.crtp.init_drivers()
-    radio = MockRadio(seed=fl.spec.dry_run.seed, lockstep=True)
-    for d in fl.spec.drones:
-        radio.add_drone(d.uri, position=(*d.start, 0.0), yaw=d.yaw_deg, battery_v=fl.spec.dry_run.battery_v,
-                        faults=FaultConfig.from_dict(fl.faults_for(d.uri)))
-    radio.install()
+    radio = dry_run_radio(fl, lockstep=True).install()     # as `crazyflock fly --dry-run` builds it
     truth = {u: [] for u in fl.uris}
     clock = LockstepClock(radio)
     clock.hooks.append(lambda now: [truth[u].append(radio.true_state(u)) for u in fl.uris])

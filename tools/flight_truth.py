@@ -45,7 +45,7 @@ def _case(name: str) -> str:
     model = linear_policy(d / "linear.onnx")
     if name == "lhdrop-land":
         return str(test_flight(d, model, name="lhdrop_land", safety={"on_position_lost": "land"},
-                               dry_run={"drones": {"radio://0/80/2M/E7E7E7E705": {
+                               dry_run={"drones": {"radio://1/60/2M/E7E7E7E705": {
                                    "lighthouse_dropout_at_s": 12.0, "lighthouse_dropout_s": 30.0}}}))
     path = test_flight(d, model, name="jitter", takeoff_s=1.5, hover_s=1.0, land_s=1.5,
                        leader={"speed": 0.85, "waypoints": [[-0.2, 0.0]]})
@@ -60,7 +60,7 @@ def _case(name: str) -> str:
 def main(argv=None) -> None:
     import cflib.crtp
 
-    from crazyflock.radio import FaultConfig, MockRadio
+    from crazyflock.commands.fly import dry_run_radio
     from crazyflock.station.clock import LockstepClock
     from crazyflock.station.config import load_flight
     from crazyflock.station.flight import FlightRunner
@@ -74,11 +74,7 @@ def main(argv=None) -> None:
         ap.error("give a flight file or --case")
     fl = load_flight(args.flight or _case(args.case))
     cflib.crtp.init_drivers()
-    radio = MockRadio(seed=fl.spec.dry_run.seed if args.seed is None else args.seed, lockstep=True)
-    for d in fl.spec.drones:
-        radio.add_drone(d.uri, position=(*d.start, 0.0), yaw=d.yaw_deg, battery_v=fl.spec.dry_run.battery_v,
-                        faults=FaultConfig.from_dict(fl.faults_for(d.uri)))
-    radio.install()
+    radio = dry_run_radio(fl, lockstep=True, seed=args.seed).install()   # as `fly --dry-run` builds it
     f = radio.f
     seen = {"dmin": np.inf, "t_dmin": None, "est_gap": np.zeros(fl.n), "t_tumble": {}}
 

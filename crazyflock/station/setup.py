@@ -182,6 +182,7 @@ class FlightSetup:
 
     def arm(self) -> None:
         self.armed = True
+        self.event(f"arming {self.n} drones")
         late = pf.arm(self.link, self.fleet, self.clock, self.stopping)
         self.fail("arming", {self.f.uris[i]: RuntimeError(
             f"did not arm within {pf.ARM_TIMEOUT_S:g} s (supervisor: armed and can fly)") for i in late})
