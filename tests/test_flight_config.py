@@ -227,6 +227,23 @@ def test_yaml_limits_before_parsing(capsys, tmp_path, model, what, make, expecte
     assert code == 2 and len(lines) == 1 and lines[0].startswith(f"{p}:") and expected in lines[0], lines
 
 
+def test_check_warns_of_a_crazyradio_over_its_budget(capsys, tmp_path, model):
+    """`--check` passes a file whose six drones share one Crazyradio (valid: only a warning, a
+    faster dongle may carry it) and prints the warning the flight prints before it connects; the
+    shipped split (three per radio) gets none."""
+    spec = base(model)
+    assert main(["fly", str(write(tmp_path, spec)), "--dry-run", "--check"]) == 0
+    assert "warning" not in capsys.readouterr().out
+    for d in spec["drones"]:
+        d["uri"] = "radio://0/80/2M/" + d["uri"].rsplit("/", 1)[1]
+    path = write(tmp_path, spec, "one.yaml")
+    assert main(["fly", str(path), "--dry-run", "--check"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1] == (f"{path}: warning: Crazyradio 0: 6 drones, about 660 packets/s, above "
+                      "safety.radio_max_packets_per_s 500: expect lost packets; split the drones "
+                      "over more Crazyradios"), out
+
+
 def test_missing_flight_file(capsys, tmp_path):
     code, lines = errors_of(capsys, tmp_path / "none.yaml")
     assert code == 2 and lines == [f"{tmp_path / 'none.yaml'}: no such file"]

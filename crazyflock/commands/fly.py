@@ -138,11 +138,26 @@ def _validated(args, operator):
     if args.check:
         print(f"{args.flight}: OK ({flight.n} drones, {flight.leader.duration():.1f} s leader "
               f"trajectory, model {flight.model_path})")
+        _budget_warnings(args.flight, flight)
         return None
     if flight.spec.simulation_only and not args.dry_run:
         raise UserError(f"{args.flight}:simulation_only: this flight is for the mock radio only; "
                         "run it with --dry-run")
     return flight
+
+
+def _budget_warnings(path, flight) -> None:
+    """--check: each Crazyradio above safety.radio_max_packets_per_s, as the flight would warn
+    before it connects (a warning: the file is valid)."""
+    from crazyflock.station.link import radio_budget
+
+    limit = flight.spec.safety.radio_max_packets_per_s
+    for r in radio_budget(flight.uris, flight.spec.control.rate_hz):
+        if r["packets_per_s"] > limit:
+            print(f"{path}: warning: Crazyradio {r['radio']}: {r['drones']} drones, about "
+                  f"{r['packets_per_s']:.0f} packets/s, above safety.radio_max_packets_per_s "
+                  f"{limit:g}: expect lost packets; split the drones "
+                  "over more Crazyradios")
 
 
 def _refused(args, flight, operator) -> bool:
