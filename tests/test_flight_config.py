@@ -14,6 +14,7 @@ from test_fly import PARAMS, SIX, linear_policy  # noqa: E402
 
 from crazyflock.cli import main  # noqa: E402
 from crazyflock.station.config import load_flight  # noqa: E402
+from crazyflock.station.link import radio_budget  # noqa: E402
 
 pytest.importorskip("onnx")
 
@@ -122,6 +123,14 @@ CASES = [
     ("fault for a stranger", lambda d: d["dry_run"]["drones"].update(
         {"radio://0/80/2M/E7E7E7E799": {"uplink_loss": 0.1}}),
      "dry_run.drones.radio://0/80/2M/E7E7E7E799: not one of this flight's drones"),
+    ("negative airtime", lambda d: d["dry_run"].update(crazyradio_tps=-1),
+     "dry_run.crazyradio_tps: Input should be greater than or equal to 0 (got -1)"),
+    ("a quoted airtime", lambda d: d["dry_run"].update(crazyradio_tps="500"),
+     "dry_run.crazyradio_tps: Input should be a valid number (got '500')"),
+    ("airtime without a bound", lambda d: d["dry_run"].update(crazyradio_tps=float("inf")),
+     "dry_run.crazyradio_tps: Input should be a finite number"),
+    ("unknown dry-run key", lambda d: d["dry_run"].update(crazyradio=500),
+     "dry_run.crazyradio: unknown key (expected one of: seed, battery_v, crazyradio_tps, all, drones)"),
     ("unknown fault", lambda d: d["dry_run"]["all"].update(uplink_los=0.1),
      "dry_run.all.uplink_los: unknown key (expected one of: uplink_loss, downlink_loss, "
      "latency_ms, jitter_ms, link_drop_at_s, lighthouse_dropout_at_s, lighthouse_dropout_s, "
@@ -218,6 +227,23 @@ def test_yaml_limits_before_parsing(capsys, tmp_path, model, what, make, expecte
     assert code == 2 and len(lines) == 1 and lines[0].startswith(f"{p}:") and expected in lines[0], lines
 
 
+def test_check_warns_of_a_crazyradio_over_its_budget(capsys, tmp_path, model):
+    """`--check` passes a file whose six drones share one Crazyradio (valid: only a warning, a
+    faster dongle may carry it) and prints the warning the flight prints before it connects; the
+    shipped split (three per radio) gets none."""
+    spec = base(model)
+    assert main(["fly", str(write(tmp_path, spec)), "--dry-run", "--check"]) == 0
+    assert "warning" not in capsys.readouterr().out
+    for d in spec["drones"]:
+        d["uri"] = "radio://0/80/2M/" + d["uri"].rsplit("/", 1)[1]
+    path = write(tmp_path, spec, "one.yaml")
+    assert main(["fly", str(path), "--dry-run", "--check"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[1] == (f"{path}: warning: Crazyradio 0: 6 drones, about 660 packets/s, above "
+                      "safety.radio_max_packets_per_s 500: expect lost packets; split the drones "
+                      "over more Crazyradios"), out
+
+
 def test_missing_flight_file(capsys, tmp_path):
     code, lines = errors_of(capsys, tmp_path / "none.yaml")
     assert code == 2 and lines == [f"{tmp_path / 'none.yaml'}: no such file"]
@@ -228,6 +254,12 @@ def test_shipped_flights_are_valid(name):
     fl = load_flight(SIX.parent / f"{name}.yaml", load_model=False)
     assert fl.n == {"six_obstacle": 6, "hover_check": 1, "swarm20_sim": 20, "six_choreo": 6}[name]
     assert fl.leader.duration() > 0
+    # each Crazyradio within the station's budget (so within the dry run's airtime, both 500 /s):
+    # at most 4 drones at 100 Hz on a dongle, one channel per dongle
+    assert fl.spec.dry_run.crazyradio_tps == fl.spec.safety.radio_max_packets_per_s == 500.0
+    for r in radio_budget(fl.uris, fl.spec.control.rate_hz):
+        assert r["packets_per_s"] <= fl.spec.safety.radio_max_packets_per_s, (name, r)
+        assert len(r["channels"]) == 1, (name, r)
 
 
 def test_frame_mapping_scales_positions_velocities_and_obstacles(tmp_path, model):

@@ -30,7 +30,7 @@ from crazyflock.radio.testflights import CASES, case_flight
 def main(argv=None) -> None:
     import cflib.crtp
 
-    from crazyflock.radio import FaultConfig, MockRadio
+    from crazyflock.commands.fly import dry_run_radio
     from crazyflock.station.clock import LockstepClock
     from crazyflock.station.config import load_flight
     from crazyflock.station.flight import FlightRunner
@@ -44,11 +44,7 @@ def main(argv=None) -> None:
         ap.error("give a flight file or --case")
     fl = load_flight(args.flight or case_flight(args.case, tempfile.mkdtemp(prefix="flight_truth_case_")))
     cflib.crtp.init_drivers()
-    radio = MockRadio(seed=fl.spec.dry_run.seed if args.seed is None else args.seed, lockstep=True)
-    for d in fl.spec.drones:
-        radio.add_drone(d.uri, position=(*d.start, 0.0), yaw=d.yaw_deg, battery_v=fl.spec.dry_run.battery_v,
-                        faults=FaultConfig.from_dict(fl.faults_for(d.uri)))
-    radio.install()
+    radio = dry_run_radio(fl, lockstep=True, seed=args.seed).install()   # as `fly --dry-run` builds it
     watch = Watch(radio)
     clock = LockstepClock(radio)
     clock.hooks.append(watch)

@@ -21,7 +21,7 @@ SIX = ROOT / "flights" / "six_obstacle.yaml"
 PARAMS = ROOT / "firmware_params" / "cf21_lighthouse.yaml"
 
 CAMPAIGN_DRONES = [1, 2, 4, 5]   # of six_obstacle: a 2 x 2 block, to keep the fault campaign quick
-LH_DROPOUT_DRONE = "radio://0/80/2M/E7E7E7E705"   # cf05: its Lighthouse lost mid-flock
+LH_DROPOUT_DRONE = "radio://1/60/2M/E7E7E7E705"   # cf05: its Lighthouse lost mid-flock
 LH_DROPOUT = {"lighthouse_dropout_at_s": 12.0, "lighthouse_dropout_s": 30.0}
 JITTER_SEED = 310
 JITTER_LINK = {"latency_ms": 150.0, "jitter_ms": 50.0}   # every drone, both ways
