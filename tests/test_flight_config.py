@@ -124,7 +124,7 @@ CASES = [
      "dry_run.drones.radio://0/80/2M/E7E7E7E799: not one of this flight's drones"),
     ("unknown fault", lambda d: d["dry_run"]["all"].update(uplink_los=0.1),
      "dry_run.all.uplink_los: unknown key (expected one of: uplink_loss, downlink_loss, "
-     "latency_ms, jitter_ms, link_drop_at_s, lighthouse_dropout_at_s, lighthouse_dropout_s, "
+     "latency_ms, jitter_ms, latency_at_s, link_drop_at_s, lighthouse_dropout_at_s, lighthouse_dropout_s, "
      "low_battery_at_s, position_noise_m)"),
 ]
 

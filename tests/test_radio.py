@@ -656,6 +656,31 @@ def collect(r, scf, names, seconds, period_ms=10):
     return rows
 
 
+def test_fault_latency_starts_at_latency_at_s(sim, toc_cache):
+    """latency_at_s: the latency fault starts that long after the link first opened; before it
+    log packets arrive in the tick they are stamped, after it latency_ms later (lockstep: to the
+    tick, the same on every run)."""
+    (u,) = start(sim, faults=FaultConfig(latency_ms=50.0, latency_at_s=1.0))
+    with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:
+        t_open = sim.drones[0].first_open
+        lc = LogConfig("lag", 20)
+        lc.add_variable("pm.vbat")
+        lags = []          # (firmware stamp s since the link opened, arrival - stamp s)
+        lc.data_received_cb.add_callback(
+            lambda ts, d, c: lags.append((ts / 1000.0 - t_open, sim.now() - ts / 1000.0)))
+        scf.cf.log.add_config(lc)
+        lc.start()
+        run(sim, 2.0)
+        lc.stop()
+    before = [lag for t, lag in lags if t < 0.95]
+    after = [lag for t, lag in lags if t > 1.05]
+    assert len(before) > 10 and len(after) > 10, lags
+    assert max(before) < 0.011, before                     # within the tick it was sent
+    assert all(0.049 <= lag < 0.061 for lag in after), after
+    with pytest.raises(UserError, match="latency_at_s"):
+        FaultConfig(latency_ms=10.0, latency_at_s=-1.0)
+
+
 def test_fault_lighthouse_dropout_freezes_estimate(sim, toc_cache):
     (u,) = start(sim, faults=FaultConfig(lighthouse_dropout_at_s=1.2, lighthouse_dropout_s=1.0))
     with SyncCrazyflie(u, cf=Crazyflie(rw_cache=toc_cache)) as scf:

@@ -208,6 +208,23 @@ def test_bad_fault_flag_is_one_line_error():
     assert res.returncode == 2 and "uplink_loss" in res.stderr and "Traceback" not in res.stderr
 
 
+def test_latency_at_flag_is_the_latency_at_s_fault():
+    """--latency-at S: the latency / jitter flags apply from S s after the link opened (every
+    FaultConfig field has its flag)."""
+    import argparse
+    from dataclasses import fields
+
+    from crazyflock.commands import sitl
+    from crazyflock.radio import FaultConfig
+
+    ap = argparse.ArgumentParser()
+    sitl.add_arguments(ap)
+    faults, targets = sitl._faults(ap.parse_args(["--latency-ms", "60", "--latency-at", "12",
+                                                  "--fault-drones", "1"]), 3)
+    assert (faults.latency_ms, faults.latency_at_s, targets) == (60.0, 12.0, {1})
+    assert {field for _, field, _, _ in sitl.FAULT_FLAGS} == {f.name for f in fields(FaultConfig)}
+
+
 FAULT_CLIENT = textwrap.dedent("""
     import json, sys, time
     import cflib.crtp

@@ -20,6 +20,8 @@ FAULT_FLAGS = [  # flag, FaultConfig field, type, help
     ("--downlink-loss", "downlink_loss", float, "probability a packet from a drone is lost"),
     ("--latency-ms", "latency_ms", float, "added one-way latency (ms)"),
     ("--jitter-ms", "jitter_ms", float, "extra one-way delay, uniform in [0, J] ms"),
+    ("--latency-at", "latency_at_s", float,
+     "latency / jitter start S seconds after the link opened (default: from the start)"),
     ("--link-drop-at", "link_drop_at_s", float, "drone goes silent S seconds after its link opened"),
     ("--lighthouse-dropout-at", "lighthouse_dropout_at_s", float,
      "Lighthouse lost S seconds after the link opened (estimate freezes, variance grows)"),

@@ -1,4 +1,5 @@
-"""The link faults' dice (`FaultConfig`: loss, latency, jitter), one home for both directions.
+"""The link faults' dice (`FaultConfig`: loss, latency, jitter, from `latency_at_s` when set),
+one home for both directions.
 
 A loss fault drops only what a real link loses (streamed data, and the requests the client
 resends itself); latency and jitter keep each direction of a link first in, first out. In
@@ -30,10 +31,20 @@ class FaultLines:
         fl = link.drone.faults
         if not (fl.latency_ms or fl.jitter_ms) or not self.delays(header, data):
             return None
+        if fl.latency_at_s is not None and not self.latency_started(link.drone, now):
+            return None
         jit = self.rng.random() * fl.jitter_ms if fl.jitter_ms else 0.0
         due = max(getattr(link, attr), now + (fl.latency_ms + jit) / 1000.0)
         setattr(link, attr, due)
         return due
+
+    @staticmethod
+    def latency_started(ep, now: float) -> bool:
+        """The latency / jitter fault is on at `now`: from the start (latency_at_s None), else from
+        latency_at_s after the drone's link first opened. A packet sent before then is not delayed;
+        one after it waits behind nothing older (the delay lines stay first in, first out)."""
+        at = ep.faults.latency_at_s
+        return at is None or (ep.first_open is not None and now - ep.first_open >= at)
 
     def delays(self, header: int, data: bytes = b"\x00") -> bool:
         """Latency faults delay this packet. Lockstep: only the streamed traffic; a request /

@@ -19,6 +19,7 @@ class FaultConfig:
     downlink_loss: float = 0.0        # probability a packet from the drone is lost
     latency_ms: float = 0.0           # one-way added latency, each direction
     jitter_ms: float = 0.0            # uniform extra one-way delay in [0, jitter_ms] (order kept)
+    latency_at_s: float | None = None  # latency_ms / jitter_ms apply from then on (None: from the start)
     link_drop_at_s: float | None = None          # link goes silent for good (connection_lost)
     lighthouse_dropout_at_s: float | None = None  # estimate freezes, kalman variances grow
     lighthouse_dropout_s: float = float("inf")    # how long the dropout lasts
@@ -38,7 +39,7 @@ class FaultConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v >= 0.0 and not math.isnan(v)):
                 raise UserError(f"{where}:{name}: must be a number >= 0, got {v!r}")
-        for name in ("link_drop_at_s", "lighthouse_dropout_at_s", "low_battery_at_s"):
+        for name in ("latency_at_s", "link_drop_at_s", "lighthouse_dropout_at_s", "low_battery_at_s"):
             v = getattr(self, name)
             if v is not None and not (isinstance(v, (int, float)) and v >= 0.0):
                 raise UserError(f"{where}:{name}: must be a time in seconds >= 0 or null, got {v!r}")

@@ -198,6 +198,7 @@ class Faults(_Strict):
     downlink_loss: Optional[Num(ge=0.0, le=1.0)] = None
     latency_ms: Optional[Num(ge=0.0, le=1000.0)] = None
     jitter_ms: Optional[Num(ge=0.0, le=1000.0)] = None
+    latency_at_s: Optional[Num(ge=0.0)] = None
     link_drop_at_s: Optional[Num(ge=0.0)] = None
     lighthouse_dropout_at_s: Optional[Num(ge=0.0)] = None
     lighthouse_dropout_s: Optional[Num(gt=0.0)] = None
