@@ -83,6 +83,17 @@ def test_a_link_slower_than_the_limit_lands_all_in_the_air():
     assert check(snap(), max_link_delay_ms=1.0) == []        # no measurement (delay None)
 
 
+def test_the_limit_is_checked_on_the_recent_echoes_too():
+    """A link that slowed down: the window's least (delay) still says 5 ms, the last
+    PROBE_RECENT echoes (delay_recent) 60 ms: the larger is checked and named."""
+    s = snap(delay=np.array([0.005, 0.005, 0.005]), delay_recent=np.array([0.005, 0.060, 0.006]))
+    (f,) = check(s, max_link_delay_ms=30.0)
+    assert f.action == sf.LAND_ALL and f.drones == [1], f
+    assert f.reason == "link delay 60 ms on b above safety.max_link_delay_ms 30"
+    assert sf.link_delay(s).tolist() == [0.005, 0.060, 0.006]
+    assert check(snap(delay=np.full(3, 0.004), delay_recent=None), max_link_delay_ms=30.0) == []
+
+
 def test_preflight_refuses_a_link_slower_than_the_limit():
     from types import SimpleNamespace
 
@@ -325,8 +336,43 @@ def test_round_trip_is_half_the_least_echo_of_its_window():
         t += PROBE_S
     rt.collect(t)
     assert rt.one_way()[0] == pytest.approx(0.25)
+    assert rt.recent()[0] == pytest.approx(0.25)
     lock = RoundTrip(1, lambda i, payload: sent.append((i, payload)), stamp_on_read=True)
     lock.probe(0.0, np.array([True]))
     lock.answer(0, sent[-1][1], 0.013)                      # got by cflib's thread mid-tick
     lock.probe(0.02, np.array([True]))                      # lockstep: stamped when read
     assert lock.one_way()[0] == pytest.approx(0.01)
+
+
+def test_round_trip_recent_sees_a_link_that_slowed_down_in_two_answers():
+    """RoundTrip.recent(): half the least of the last PROBE_RECENT answers (2). After 5 ms
+    echoes the link slows to 60 ms each way: the window's least still says 5 ms (until
+    PROBE_WINDOW answers have come), recent() says 60 ms from the second slow answer on; one slow
+    answer alone (a hiccup) does not move it; a lost echo (never answered) counts for nothing."""
+    from crazyflock.station.link import PROBE_RECENT, PROBE_S, PROBE_WINDOW, RoundTrip
+
+    assert PROBE_RECENT == 2 < PROBE_WINDOW
+    sent = []
+    rt = RoundTrip(1, lambda i, payload: sent.append(payload))
+    t = 0.0
+
+    def echo(rtt):
+        nonlocal t
+        rt.probe(t, np.array([True]))
+        if rtt is not None:
+            rt.answer(0, sent[-1], t + rtt)
+        t += PROBE_S
+        rt.collect(t)
+        return rt.one_way()[0], rt.recent()[0]
+
+    assert echo(0.010) == pytest.approx((0.005, 0.005))
+    for _ in range(4):
+        echo(0.010)
+    assert echo(0.120) == pytest.approx((0.005, 0.005))     # one slow answer: a hiccup
+    assert echo(0.010) == pytest.approx((0.005, 0.005))
+    assert echo(None) == pytest.approx((0.005, 0.005))      # lost: not a late one
+    assert echo(0.120) == pytest.approx((0.005, 0.005))
+    assert echo(0.120) == pytest.approx((0.005, 0.060))     # two in a row: 60 ms
+    for _ in range(PROBE_WINDOW - 3):
+        assert echo(0.120) == pytest.approx((0.005, 0.060))
+    assert echo(0.120) == pytest.approx((0.060, 0.060))     # the window, PROBE_WINDOW answers on

@@ -39,6 +39,11 @@ STATUS_PERIOD_MS = 100
 # includes (the downlink alone cannot show a constant delay: it shifts every stamp alike)
 PROBE_S = 0.2
 PROBE_WINDOW = 16
+# the in-flight check's figure: half the least of the last PROBE_RECENT round trips. The window's
+# least needs PROBE_WINDOW answers (3.2 s) to see a link that slowed down; the learned flocks
+# breach the separation limit 0.7-1.2 s after 60-100 ms of latency starts (docs/hardware.md,
+# "link delay"). Answers only: a lost echo is not a late one (loss faults land nothing here)
+PROBE_RECENT = 2
 PROBE_MAGIC = 0xCF
 PROBE_BYTES = 9          # as cflib's ping ('<Bd'): its own echo handler unpacks every answer
 RADIO_URI = re.compile(r"^radio://(\d+)/(\d+)/")
@@ -67,6 +72,7 @@ class Snapshot:
     motors: np.ndarray | None = None     # (N,) sum of motor.m1..m4 outputs (nan: not logged)
     status_age: np.ndarray | None = None  # (N,) s since the status block (motors) arrived
     delay: np.ndarray | None = None       # (N,) s one-way link delay measured (in `age` already)
+    delay_recent: np.ndarray | None = None  # (N,) s the same from the last PROBE_RECENT echoes only
 
 
 class SwarmLink:
@@ -289,13 +295,13 @@ class SwarmLink:
         sends the round-trip probes that are due (every reader keeps that estimate fresh)."""
         now = self._now()
         self.rtt.probe(now, self.opened & ~self._lost)
-        delay = self.rtt.one_way()
+        delay, recent = self.rtt.one_way(), self.rtt.recent()
         with self._lock:
             return Snapshot(self._pv[:, :3].copy(), self._pv[:, 3:].copy(),
                             now - self._t_rx + self._late + delay,
                             self._vbat.copy(), self._var.copy(), self._bs.copy(), self._lq.copy(),
                             self._lost.copy(), self._sup.copy(), now - self._t_sup,
-                            self._motors.copy(), now - self._t_status, delay)
+                            self._motors.copy(), now - self._t_status, delay, recent)
 
     def supervisor_bits(self, i: int, tries: int = 5) -> int:
         """The supervisor state bitfield: asked over the supervisor port (CRTP protocol >= 12),
@@ -329,7 +335,9 @@ class SwarmLink:
 
 class RoundTrip:
     """NTP-like, per drone: echoes sent every PROBE_S (the station's clock), each answer's round
-    trip; one_way() is half the least of the last PROBE_WINDOW (0 until one answers). It assumes
+    trip; one_way() is half the least of the last PROBE_WINDOW (0 until one answers), recent() half
+    the least of the last PROBE_RECENT (a link that slows down shows there within PROBE_RECENT
+    probes, not PROBE_WINDOW; the same figure until PROBE_RECENT have answered). It assumes
     the delay is the same both ways (the twin's latency fault is; a radio's need not be: an
     asymmetry cannot be seen from the ground). Answers are counted at the next probe() (the
     reader); `stamp_on_read` (lockstep) stamps them then too, not when cflib's thread got them:
@@ -346,6 +354,7 @@ class RoundTrip:
         self._next = -np.inf
         self._rtts = [[] for _ in range(n)]
         self._one_way = np.zeros(n)
+        self._recent = np.zeros(n)
 
     def probe(self, now: float, live: np.ndarray) -> None:
         """Count the answers that came; send the echoes that are due."""
@@ -389,11 +398,17 @@ class RoundTrip:
             win.append(now - sent[1])
             del win[:-PROBE_WINDOW]
             self._one_way[i] = min(win) / 2.0
+            self._recent[i] = min(win[-PROBE_RECENT:]) / 2.0
 
     def one_way(self) -> np.ndarray:
         """(N,) s: the one-way delay each state's age includes."""
         with self._lock:
             return self._one_way.copy()
+
+    def recent(self) -> np.ndarray:
+        """(N,) s: the one-way delay of the last PROBE_RECENT answers (>= one_way())."""
+        with self._lock:
+            return self._recent.copy()
 
     def one_way_ms(self) -> list[float]:
         return [round(float(x) * 1000.0, 1) for x in self.one_way()]

@@ -128,12 +128,24 @@ def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max
     return _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, (ci, cj, dmin), slow)
 
 
-def link_too_slow(snap, safety) -> np.ndarray:
-    """(N,) bool: the measured one-way link delay is above max_link_delay_ms (never without a
-    measurement). Preflight refuses such a drone; in the air it lands all."""
+def link_delay(snap) -> np.ndarray | None:
+    """(N,) s: the one-way link delay the limit is checked on: the larger of the window's
+    (`Snapshot.delay`, what state ages include) and the last few echoes' (`delay_recent`: a link
+    that slowed down in the air shows there 0.3-0.5 s after, in the window 3.2 s after). None
+    without a measurement."""
     if snap.delay is None:
+        return None
+    recent = getattr(snap, "delay_recent", None)
+    return snap.delay if recent is None else np.maximum(snap.delay, recent)
+
+
+def link_too_slow(snap, safety) -> np.ndarray:
+    """(N,) bool: the measured one-way link delay (`link_delay`) is above max_link_delay_ms (never
+    without a measurement). Preflight refuses such a drone; in the air it lands all."""
+    delay = link_delay(snap)
+    if delay is None:
         return np.zeros(len(snap.pos), dtype=bool)
-    return snap.delay * 1000.0 > safety.max_link_delay_ms
+    return delay * 1000.0 > safety.max_link_delay_ms
 
 
 def _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, pair, slow) -> list[Finding]:
@@ -161,8 +173,9 @@ def _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, pair,
         out.append(Finding(LAND_ALL, f"{labels[i]}: battery {snap.vbat[i]:.2f} V below "
                            f"{safety.min_battery_v:g} V", [int(i)]))
     if len(slow):                     # one land-all for every link slower than the limit
-        worst = max(slow, key=lambda i: snap.delay[i])
-        out.append(Finding(LAND_ALL, f"link delay {snap.delay[worst] * 1000.0:.0f} ms on "
+        delay = link_delay(snap)
+        worst = max(slow, key=lambda i: delay[i])
+        out.append(Finding(LAND_ALL, f"link delay {delay[worst] * 1000.0:.0f} ms on "
                            f"{', '.join(labels[i] for i in slow)} above safety.max_link_delay_ms "
                            f"{safety.max_link_delay_ms:g}", [int(i) for i in slow]))
     return out
