@@ -566,6 +566,44 @@ def test_a_slow_link_is_refused_before_takeoff(tmp_mod, model, cache, fly_here):
     assert all(not st["motors_on"] and not st["armed"] and st["pos"][2] < 0.05 for st in r.truth)
 
 
+T_SLOW = 10.0     # simulated s after the first connect: mid-flock (flocking from 8.35 s to 13.0 s)
+
+
+@pytest.mark.parametrize("who", ["all", "cf03"])
+def test_a_link_that_slows_in_the_air_lands_all(tmp_mod, model, cache, fly_here, who):
+    """60 ms of one-way latency from T_SLOW on (dry_run latency_at_s: preflight saw a fast link,
+    passed and armed), on every link or on cf03's alone: the station finds the slow link in the
+    air by its echoes' round trips and lands every drone (safety.link_too_slow; one slow drone
+    lands the flock too: its states and setpoints are 60 ms late), exit 1 (a safety landing), the
+    reason naming the delay and the slow drones. Ground truth: every drone on the floor, motors
+    off, intact, no contact, although the landing's own commands travel 60 ms late. Without the
+    in-flight check the flock breaches the separation limit 0.77 s after the latency starts
+    (all) or completes its flight on the slow link (cf03)."""
+    from crazyflock.station.flight import EXIT_SAFETY
+
+    slow = {"latency_ms": 60.0, "latency_at_s": T_SLOW}
+    faults = {"all": slow} if who == "all" else {"drones": {"radio://0/80/2M/E7E7E7E703": slow}}
+    path = test_flight(tmp_mod, model, name=f"slowair_{who}", dry_run=faults)
+    log = tmp_mod / f"log_slowair_{who}"
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    s = json.loads((log / "summary.json").read_text())
+    why = f"exit {r.returncode}: {s['reason']!r}"
+    named = ", ".join(f"cf0{i}" for i in range(1, 7)) if who == "all" else "cf03"
+    assert r.returncode == EXIT_SAFETY == s["exit_code"], why
+    assert re.fullmatch(rf"link delay (\d+) ms on {named} above safety.max_link_delay_ms 30",
+                        s["reason"]), why
+    assert 55 <= int(re.search(r"(\d+) ms", s["reason"]).group(1)) <= 65, why
+    assert s["took_off"] is True and s["completed"] is False and s["landed"] == 6, why
+    (found,) = [e for e in s["events"] if e["text"].startswith("landing all drones:")]
+    assert found["level"] == "error" and s["reason"] in found["text"], found
+    # found in the air, after it began: within two echoes (PROBE_RECENT, one every 0.2 s) and a
+    # round trip of the first probe sent after it (simulated time: the same on every run);
+    # the window's least alone found it 3.2 s after, when the flock had breached (all: cf02-cf06)
+    assert T_SLOW < found["t"] <= T_SLOW + 2 * 0.2 + 0.12 + 0.02, found
+    judge(s, r.truth, r.labels, None, why)        # all down, motors off, intact, no contact
+    assert all(not st["crashed"] for st in r.truth), why
+
+
 def test_real_flight_asks_for_confirmation(tmp_mod, model, cache):
     path = test_flight(tmp_mod, model, name="real")
     r = subprocess.run([sys.executable, "-m", "crazyflock.cli", "fly", str(path)],
