@@ -593,6 +593,8 @@ def test_a_link_that_slows_in_the_air_lands_all(tmp_mod, model, cache, fly_here,
     assert re.fullmatch(rf"link delay (\d+) ms on {named} above safety.max_link_delay_ms 30",
                         s["reason"]), why
     assert 55 <= int(re.search(r"(\d+) ms", s["reason"]).group(1)) <= 65, why
+    slowed = range(6) if who == "all" else [2]
+    assert [55 <= ms <= 65 for ms in s["link_delay_recent_ms"]] == [i in slowed for i in range(6)], s
     assert s["took_off"] is True and s["completed"] is False and s["landed"] == 6, why
     (found,) = [e for e in s["events"] if e["text"].startswith("landing all drones:")]
     assert found["level"] == "error" and s["reason"] in found["text"], found

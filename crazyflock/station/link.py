@@ -39,10 +39,11 @@ STATUS_PERIOD_MS = 100
 # includes (the downlink alone cannot show a constant delay: it shifts every stamp alike)
 PROBE_S = 0.2
 PROBE_WINDOW = 16
-# the in-flight check's figure: half the least of the last PROBE_RECENT round trips. The window's
-# least needs PROBE_WINDOW answers (3.2 s) to see a link that slowed down; the learned flocks
-# breach the separation limit 0.7-1.2 s after 60-100 ms of latency starts (docs/hardware.md,
-# "link delay"). Answers only: a lost echo is not a late one (loss faults land nothing here)
+# the limit is also checked on half the least of the last PROBE_RECENT round trips
+# (safety.link_delay): the window's least needs PROBE_WINDOW answers (3.2 s) to see a link that
+# slowed down, and the flocks breach the separation limit 0.7-1.2 s after 60-100 ms of latency
+# starts; two answers see it 0.2-0.4 s + a round trip after (docs/hardware.md, "link delay").
+# Answers only: a lost echo is not a late one (loss lands nothing here), nor does one late answer
 PROBE_RECENT = 2
 PROBE_MAGIC = 0xCF
 PROBE_BYTES = 9          # as cflib's ping ('<Bd'): its own echo handler unpacks every answer
@@ -409,6 +410,9 @@ class RoundTrip:
         """(N,) s: the one-way delay of the last PROBE_RECENT answers (>= one_way())."""
         with self._lock:
             return self._recent.copy()
+
+    def recent_ms(self) -> list[float]:
+        return [round(float(x) * 1000.0, 1) for x in self.recent()]
 
     def one_way_ms(self) -> list[float]:
         return [round(float(x) * 1000.0, 1) for x in self.one_way()]

@@ -71,6 +71,7 @@ def summarize(flight, rec, link, mission, completed, landed_mask, final_pos, rea
         "packets_lost": int(link.state_missed.sum()),
         "packets_lost_note": "state log packets missing (gaps in the firmware's log timestamps)",
         "link_delay_ms": link.rtt.one_way_ms() if hasattr(link, "rtt") else None,   # RTT / 2
+        "link_delay_recent_ms": link.rtt.recent_ms() if hasattr(link, "rtt") else None,   # last 2
         **_drone_fates(lab, m, landed_mask, final_pos),
         "exit_code": code,
         "metrics": paper,

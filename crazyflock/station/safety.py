@@ -131,8 +131,8 @@ def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max
 def link_delay(snap) -> np.ndarray | None:
     """(N,) s: the one-way link delay the limit is checked on: the larger of the window's
     (`Snapshot.delay`, what state ages include) and the last few echoes' (`delay_recent`: a link
-    that slowed down in the air shows there 0.3-0.5 s after, in the window 3.2 s after). None
-    without a measurement."""
+    that slowed down in the air shows there 0.2-0.4 s + a round trip after, in the window 3.2 s
+    after). None without a measurement."""
     if snap.delay is None:
         return None
     recent = getattr(snap, "delay_recent", None)
