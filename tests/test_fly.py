@@ -32,7 +32,14 @@ import yaml
 pytest.importorskip("onnx")     # the linear test policy is built with it
 
 # the flights other test files import from here (crazyflock/radio/testflights.py builds them)
-from crazyflock.radio.testflights import PARAMS, SIX, lighthouse_dropout_flight, linear_policy  # noqa: E402
+from crazyflock.radio.testflights import (  # noqa: E402
+    PARAMS,
+    SIX,
+    SLOW_AT_S,
+    lighthouse_dropout_flight,
+    linear_policy,
+    slow_link_flight,
+)
 from crazyflock.radio.testflights import short_flight as test_flight  # noqa: E402
 from groundtruth import judge, settle_on_the_ground, touched  # noqa: E402 -- tests/ is on sys.path (conftest)
 
@@ -555,6 +562,43 @@ def test_a_crazyradio_over_its_budget_does_not_fly(tmp_mod, model, cache, fly_he
     if case.endswith("unlimited"):
         assert air.per_tick == 0 and air.refused == [0, 0] and air.late == 0
     judge(s, r.truth, r.labels, None, s["reason"])          # all down, motors off, no contact
+
+
+
+
+@pytest.mark.parametrize("who", ["all", "cf03"])
+def test_a_link_that_slows_in_the_air_lands_all(tmp_mod, model, cache, fly_here, who):
+    """60 ms of one-way latency from SLOW_AT_S on (dry_run latency_at_s: preflight saw a fast link,
+    passed and armed), on every link or on cf03's alone: the station finds the slow link in the
+    air by its echoes' round trips and lands every drone (safety.link_too_slow; one slow drone
+    lands the flock too: its states and setpoints are 60 ms late), exit 1 (a safety landing), the
+    reason naming the delay and the slow drones. Ground truth: every drone on the floor, motors
+    off, intact, no contact, although the landing's own commands travel 60 ms late. Without the
+    in-flight check the flock breaches the separation limit 0.77 s after the latency starts
+    (all) or completes its flight on the slow link (cf03)."""
+    from crazyflock.station.flight import EXIT_SAFETY
+
+    path = slow_link_flight(tmp_mod, model, who)          # tools/flight_truth.py --case slowlink
+    log = tmp_mod / f"log_slowair_{who}"
+    r = fly_here([path, "--dry-run", "--no-rerun-save", "--log-dir", log], cache)
+    s = json.loads((log / "summary.json").read_text())
+    why = f"exit {r.returncode}: {s['reason']!r}"
+    named = ", ".join(f"cf0{i}" for i in range(1, 7)) if who == "all" else "cf03"
+    assert r.returncode == EXIT_SAFETY == s["exit_code"], why
+    assert re.fullmatch(rf"link delay (\d+) ms on {named} above safety.max_link_delay_ms 30",
+                        s["reason"]), why
+    assert 55 <= int(re.search(r"(\d+) ms", s["reason"]).group(1)) <= 65, why
+    slowed = range(6) if who == "all" else [2]
+    assert [55 <= ms <= 65 for ms in s["link_delay_recent_ms"]] == [i in slowed for i in range(6)], s
+    assert s["took_off"] is True and s["completed"] is False and s["landed"] == 6, why
+    (found,) = [e for e in s["events"] if e["text"].startswith("landing all drones:")]
+    assert found["level"] == "error" and s["reason"] in found["text"], found
+    # found in the air, after it began: within two echoes (PROBE_RECENT, one every 0.2 s) and a
+    # round trip of the first probe sent after it (simulated time: the same on every run);
+    # the window's least alone found it 3.2 s after, when the flock had breached (all: cf02-cf06)
+    assert SLOW_AT_S < found["t"] <= SLOW_AT_S + 2 * 0.2 + 0.12 + 0.02, found
+    judge(s, r.truth, r.labels, None, why)        # all down, motors off, intact, no contact
+    assert all(not st["crashed"] for st in r.truth), why
 
 
 def test_real_flight_asks_for_confirmation(tmp_mod, model, cache):

@@ -70,13 +70,23 @@ class Watch:
         self.dmin, self.t_dmin = np.inf, None
         self.est_gap = np.zeros(len(radio.drones))
         self.t_tumble: dict[int, float] = {}
+        self.ticks: list[tuple[float, float]] = []    # (t, that tick's least airborne separation)
 
     def __call__(self, now: float) -> None:
         f = self.f
         air = f.motors | (f.p[:, 2] > self.AIR_Z)
         d = min_airborne_separation(f.p, air)
+        self.ticks.append((now, d))
         if d < self.dmin:
             self.dmin, self.t_dmin = d, now
         self.est_gap = np.maximum(self.est_gap, np.where(air, np.linalg.norm(f.est_p - f.p, axis=1), 0))
         for i in np.flatnonzero(f.tumbled):
             self.t_tumble.setdefault(int(i), now)
+
+    def least_between(self, edges: list[float]) -> list[float]:
+        """The least separation of the ticks in each [edges[k], edges[k + 1]) (inf: none)."""
+        out = []
+        for a, b in zip(edges[:-1], edges[1:]):
+            ds = [d for t, d in self.ticks if a <= t < b]
+            out.append(min(ds) if ds else float("inf"))
+        return out

@@ -26,6 +26,8 @@ LH_DROPOUT = {"lighthouse_dropout_at_s": 12.0, "lighthouse_dropout_s": 30.0}
 JITTER_SEED = 310
 JITTER_LINK = {"latency_ms": 150.0, "jitter_ms": 50.0}   # every drone, both ways
 JITTER_DELAY_LIMIT_MS = 250.0    # safety.max_link_delay_ms that accepts it (the default refuses it)
+SLOW_AT_S = 10.0                 # simulated s after the first connect: mid-flock (8.35 s to 13.0 s)
+SLOW_LINK = {"latency_ms": 60.0, "latency_at_s": SLOW_AT_S}   # a link that slows in the air
 
 
 def linear_weights(ka_v=3.0, ka_r=4.0, kb_v=1.0, kb_r=3.0, kb_t=2.0, kg_v=3.0,
@@ -133,12 +135,25 @@ def jitter_flight(folder: Path, model: Path) -> Path:
     return path
 
 
+def slow_link_flight(folder: Path, model: Path, who: str = "all") -> Path:
+    """The short flight whose links (`all`, or one drone's label such as `cf03`) get 60 ms slower
+    mid-flock (test_a_link_that_slows_in_the_air_lands_all)."""
+    if who == "all":
+        faults = {"all": dict(SLOW_LINK)}
+    else:
+        uri = yaml.safe_load(SIX.read_text())["drones"][int(who[2:]) - 1]["uri"]
+        faults = {"drones": {uri: dict(SLOW_LINK)}}
+    return short_flight(folder, model, name=f"slowair_{who}", dry_run=faults)
+
+
 # name -> (the test it is, its flight file from (folder, model))
 CASES = {
     "lhdrop-land": ("tests/test_fly.py::test_lighthouse_dropout_drops_that_drone[land]",
                     lambda d, m: lighthouse_dropout_flight(d, m, "land")),
     "jitter": ("tests/test_fault_campaign.py::test_latency_with_jitter_lands_and_is_reproducible",
                jitter_flight),
+    "slowlink": ("tests/test_fly.py::test_a_link_that_slows_in_the_air_lands_all[all]",
+                 slow_link_flight),
 }
 
 

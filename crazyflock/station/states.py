@@ -38,6 +38,7 @@ class Snapshot:
     motors: np.ndarray | None = None     # (N,) sum of motor.m1..m4 outputs (nan: not logged)
     status_age: np.ndarray | None = None  # (N,) s since the status block (motors) arrived
     delay: np.ndarray | None = None       # (N,) s one-way link delay measured (in `age` already)
+    delay_recent: np.ndarray | None = None  # (N,) s the same from the last PROBE_RECENT echoes only
 
 
 class LatestStates:
@@ -105,15 +106,16 @@ class LatestStates:
             if "lighthouse.bsActive" in d:
                 self._bs[i] = bin(int(d["lighthouse.bsActive"])).count("1")
 
-    def snapshot(self, now: float, delay: np.ndarray) -> Snapshot:
+    def snapshot(self, now: float, delay: np.ndarray, recent: np.ndarray | None = None) -> Snapshot:
         """The latest states at `now`; each age since the drone stamped it: since it arrived, plus
-        its delay beyond the least seen, plus `delay` (the measured one-way link delay)."""
+        its delay beyond the least seen, plus `delay` (the measured one-way link delay); `recent`:
+        that delay from the last few echoes only (the in-flight link-delay check reads it)."""
         with self.lock:
             return Snapshot(self._pv[:, :3].copy(), self._pv[:, 3:].copy(),
                             now - self._t_rx + self._late + delay,
                             self._vbat.copy(), self._var.copy(), self._bs.copy(), self.lq.copy(),
                             self.lost.copy(), self._sup.copy(), now - self._t_sup,
-                            self._motors.copy(), now - self._t_status, delay)
+                            self._motors.copy(), now - self._t_status, delay, recent)
 
     def supervisor(self, idx) -> list[int]:
         """The logged supervisor.info bits of drones idx (-1: not logged yet)."""
