@@ -49,6 +49,47 @@ def test_separation_below_limit_lands_all():
     assert f.action == sf.LAND_ALL and sorted(f.drones) == [0, 1] and "separation 0.1000" in f.reason
 
 
+def _closing_pair(speed):
+    """a and b 0.30 m apart on x, each moving at speed / 2 towards the other (speed < 0: apart);
+    c far off."""
+    pos = np.array([[0.0, 0.0, 0.5], [0.3, 0.0, 0.5], [-0.8, 0.0, 0.5]])
+    vel = np.zeros((3, 3))
+    vel[0, 0], vel[1, 0] = speed / 2, -speed / 2
+    return pos, vel
+
+
+def test_separation_horizon_finds_a_closing_pair_before_the_limit():
+    pos, vel = _closing_pair(2.0)
+    s = snap(pos, vel=vel, delay=np.full(3, 0.02))
+    assert check(s, min_separation_m=0.15) == []            # distance only: 0.30 m is no finding
+    (f,) = check(s, min_separation_m=0.15, separation_horizon_s=0.1)   # 0.30 - 2 * 0.12 = 0.06
+    assert f.action == sf.LAND_ALL and f.apart and f.drones == [0, 1]
+    assert "a-b: closing at 2.00 m/s, 0.3000 m apart: 0.0600 m in 0.120 s" in f.reason
+    # the same pair one tick later at the plain limit: that finding, not the horizon's twice
+    pos[1, 0] = 0.1
+    s = snap(pos, vel=vel)
+    (f,) = check(s, min_separation_m=0.15, separation_horizon_s=0.1)
+    assert "separation 0.1000 m below 0.15" in f.reason
+
+
+def test_separation_horizon_ignores_a_pair_moving_apart_or_too_slow():
+    pos, vel = _closing_pair(-2.0)                           # same distance, moving apart
+    assert check(snap(pos, vel=vel, delay=np.full(3, 0.02)), min_separation_m=0.15,
+                 separation_horizon_s=0.1) == []
+    pos, vel = _closing_pair(1.0)                            # 0.30 - 1.0 * 0.12 = 0.18 > 0.15
+    assert check(snap(pos, vel=vel, delay=np.full(3, 0.02)), min_separation_m=0.15,
+                 separation_horizon_s=0.1) == []
+    pos, vel = _closing_pair(2.0)                            # no link delay measured: h = 0.1 s
+    (f,) = check(snap(pos, vel=vel), min_separation_m=0.15, separation_horizon_s=0.1)
+    assert "0.1000 m in 0.100 s" in f.reason
+
+
+def test_separation_horizon_is_validated():
+    with pytest.raises(ValueError):
+        Safety(separation_horizon_s=-0.1)
+    assert Safety().separation_horizon_s == 0.0
+
+
 def test_stale_lost_and_untrusted_drones_are_dropped():
     s = snap(age=np.array([0.01, 0.5, 0.01]))
     (f,) = check(s, link_timeout_s=0.3)

@@ -113,6 +113,38 @@ def closest_pair_kernel(pos, mask):
 
 
 @njit(cache=True)
+def closing_pair_kernel(pos, vel, delay, mask, horizon):
+    """The pair i < j both in `mask` whose gap predicted `horizon` + the larger of their one-way
+    link delays (delay (N,) s) ahead at its closing speed is the least: d - max(0, c) * h, c the
+    closing speed (rate at which d shrinks, from the relative velocity along the line between
+    them; a non-finite velocity counts as 0). Returns (i, j, d, c, h, predicted); (0, 0, inf, 0,
+    0, inf) when there is no pair. Distances as closest_pair_kernel's."""
+    best, bi, bj, bd, bc, bh = math.inf, 0, 0, math.inf, 0.0, 0.0
+    n = pos.shape[0]
+    for i in range(n):
+        if not mask[i]:
+            continue
+        for j in range(i + 1, n):
+            if not mask[j]:
+                continue
+            dx, dy, dz = pos[i, 0] - pos[j, 0], pos[i, 1] - pos[j, 1], pos[i, 2] - pos[j, 2]
+            d = math.sqrt((dx * dx + dz * dz) + dy * dy)
+            if not d < math.inf:
+                continue
+            c = 0.0
+            if d > 1e-9:
+                wx = _finite_or(vel[j, 0], 0.0) - _finite_or(vel[i, 0], 0.0)
+                wy = _finite_or(vel[j, 1], 0.0) - _finite_or(vel[i, 1], 0.0)
+                wz = _finite_or(vel[j, 2], 0.0) - _finite_or(vel[i, 2], 0.0)
+                c = (dx * wx + dy * wy + dz * wz) / d     # (p_i - p_j) . (v_j - v_i) / d
+            h = horizon + max(_finite_or(delay[i], 0.0), _finite_or(delay[j], 0.0))
+            pred = d - max(c, 0.0) * h
+            if pred < best:
+                best, bi, bj, bd, bc, bh = pred, i, j, d, c, h
+    return bi, bj, bd, bc, bh, best
+
+
+@njit(cache=True)
 def safety_kernel(pos, age, lost_link, var, vbat, active, airborne, link_timeout, max_var, lo, hi,
                   min_batt, now, low_since, lost, var_bad, outside, low_long):
     """`safety.check_tick`'s per-drone tests into the bool arrays lost, var_bad, outside and
@@ -175,6 +207,7 @@ def warm_up() -> None:
     safety_kernel(pos, f1, b1, f1, f1, b1, True, 0.5, 1.0, np.zeros(3), np.ones(3), 3.0, 0.0,
                   np.full(n, np.inf), *flags)
     closest_pair_kernel(pos, b1)
+    closing_pair_kernel(pos, pos, f1, b1, 0.1)
     min_clearance_kernel(pos, b1, np.zeros((1, 3)))
     v2 = np.zeros((n, 2))
     policy_inputs_kernel(pos, pos, f1, f1, 0.1, 0.0, 0.0, 1.0, v2, v2.copy())

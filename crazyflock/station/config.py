@@ -196,6 +196,11 @@ class Safety(_Strict):
     # separation_apart_m away from the other) for separation_apart_s before its land (0: no push)
     separation_apart_s: Num(ge=0.0, le=3.0) = 0.6
     separation_apart_m: Num(ge=0.0, le=1.0) = 0.25
+    # a pair is also too close when its gap, carried on at its closing speed for this long plus
+    # the pair's measured one-way link delay, would be below min_separation_m (d - max(0, closing
+    # speed) * (separation_horizon_s + delay) < min_separation_m): found while there is still room
+    # to stop it (docs/flying.md, "The separation landing"); 0: distance only
+    separation_horizon_s: Num(ge=0.0, le=1.0) = 0.0
 
 
 class Faults(_Strict):

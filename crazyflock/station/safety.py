@@ -7,6 +7,7 @@ flight loop acts:
 | ------------------------------- | --------------------------------------------------------------- |
 | geofence breach (x, y or z max) | land all                                                        |
 | pair closer than min separation | land all; the pair held apart first (landing.py `_push_apart`)  |
+| or closing to it within horizon | (safety.separation_horizon_s + link delay, at closing speed)     |
 | non-finite policy output        | land all                                                        |
 | low battery (1 s below limit)   | land all                                                        |
 | link delay above the limit      | land all (measured one-way delay, max_link_delay_ms; preflight  |
@@ -123,9 +124,30 @@ def check_tick(snap, active: np.ndarray, labels: list[str], arena_min, arena_max
         float(safety.max_position_variance), arr(arena_min), arr(arena_max), float(safety.min_battery_v),
         float(now), low_batt_since, lost, var_bad, outside, low)
     slow = np.flatnonzero(active & ~snap.lost & link_too_slow(snap, safety)) if airborne else []
-    if not flagged and not (airborne and dmin < safety.min_separation_m) and not len(slow):
+    closing = _closing_pair(snap, active & ~lost & ~var_bad, safety) if airborne else None
+    if not flagged and not (airborne and dmin < safety.min_separation_m) and not len(slow) \
+            and closing is None:
         return []
-    return _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, (ci, cj, dmin), slow)
+    return _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, (ci, cj, dmin), slow,
+                     closing)
+
+
+def _closing_pair(snap, ok: np.ndarray, safety):
+    """(i, j, d, closing speed, horizon, predicted gap) of the pair that would come closer than
+    min_separation_m within safety.separation_horizon_s + its measured one-way link delay at its
+    closing speed (`_kernels.closing_pair_kernel`), while it is still at min_separation_m or more
+    (closer is the plain finding); None when there is none or the horizon is 0."""
+    if safety.separation_horizon_s <= 0.0 or ok.sum() < 2:
+        return None
+    delay = link_delay(snap)
+    if delay is None:
+        delay = np.zeros(len(ok))
+    arr = _K.kernel_array
+    i, j, d, c, h, pred = _K.closing_pair_kernel(arr(snap.pos), arr(snap.vel), arr(delay),
+                                                 arr(ok, dtype=np.bool_), float(safety.separation_horizon_s))
+    if not (pred < safety.min_separation_m <= d):
+        return None
+    return int(i), int(j), float(d), float(c), float(h), float(pred)
 
 
 def link_delay(snap) -> np.ndarray | None:
@@ -148,7 +170,8 @@ def link_too_slow(snap, safety) -> np.ndarray:
     return delay * 1000.0 > safety.max_link_delay_ms
 
 
-def _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, pair, slow) -> list[Finding]:
+def _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, pair, slow,
+              closing=None) -> list[Finding]:
     """The findings of what check_tick's kernel flagged, in the table's order."""
     out: list[Finding] = []
     for i in np.flatnonzero(lost):
@@ -168,6 +191,12 @@ def _findings(snap, labels, safety, airborne, lost, var_bad, outside, low, pair,
     i, j, dmin = pair
     if dmin < safety.min_separation_m:
         out.append(Finding(LAND_ALL, f"{labels[i]}-{labels[j]}: separation {dmin:.4f} m below "
+                           f"{safety.min_separation_m:g}", [int(i), int(j)], apart=True))
+    if closing is not None:
+        i, j, d, c, h, pred = closing
+        out.append(Finding(LAND_ALL, f"{labels[i]}-{labels[j]}: closing at {c:.2f} m/s, {d:.4f} m "
+                           f"apart: {pred:.4f} m in {h:.3f} s (separation_horizon_s "
+                           f"{safety.separation_horizon_s:g} + link delay), below "
                            f"{safety.min_separation_m:g}", [int(i), int(j)], apart=True))
     for i in np.flatnonzero(low):
         out.append(Finding(LAND_ALL, f"{labels[i]}: battery {snap.vbat[i]:.2f} V below "
