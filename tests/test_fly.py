@@ -712,7 +712,7 @@ def test_second_sigint_is_an_emergency_stop(tmp_mod, model, cache):
     assert estop and estop[0]["t"] >= landing[0]["t"], s["events"]    # the second one, while landing
 
 
-def _separation_landing(tmp_path, apart_s=None) -> Path:
+def _separation_landing(tmp_path, apart_s=None, seed=None, horizon_s=None) -> Path:
     """six_obstacle with models/stgnn_l3.onnx and 20 ms more one-way latency on every link: in
     lockstep one pair breaches min_separation, still closing (the repro of
     tools/flight_dmin.py --latency-ms 20 --set model=../models/stgnn_l3.onnx)."""
@@ -722,9 +722,39 @@ def _separation_landing(tmp_path, apart_s=None) -> Path:
     dry["latency_ms"] = float(dry.get("latency_ms", 0.0)) + 20.0
     if apart_s is not None:
         spec["safety"]["separation_apart_s"] = apart_s
-    path = tmp_path / "seplanding.yaml"
+    if seed is not None:
+        spec["dry_run"]["seed"] = seed
+    if horizon_s is not None:
+        spec["safety"]["separation_horizon_s"] = horizon_s
+    path = tmp_path / f"seplanding-{seed}-{horizon_s}.yaml"
     path.write_text(yaml.safe_dump(spec, sort_keys=False))
     return path
+
+
+def test_separation_horizon_finds_the_closing_pair_earlier(tmp_path, fly_here):
+    """Seed 3 of the separation-landing flight: on distance alone cf01-cf05 is found at 0.143 m
+    still closing and touches (ground truth) during its landing, and two more drones after it.
+    With safety.separation_horizon_s 0.1 a pair is found earlier, by its closing speed, while
+    more than min_separation_m apart; that landing holds it apart and no drone touches."""
+    found = {}
+    for horizon in (None, 0.1):
+        log = tmp_path / f"log-{horizon}"
+        r = fly_here([_separation_landing(tmp_path, seed=3, horizon_s=horizon), "--dry-run",
+                      "--no-rerun-save", "--log-dir", log], tmp_path / "toc")
+        s = json.loads((log / "summary.json").read_text())
+        landing = [e for e in s["events"] if e["text"].startswith("landing all drones")]
+        assert r.returncode == 1 and landing, (s["reason"], r.stdout[-2000:])
+        found[horizon] = landing[0]["t"]
+        hit = [r.labels[i] for i in touched(r.truth)]                  # ground truth: who touched
+        if horizon is None:
+            assert re.match(r"cf01-cf05: separation 0\.1\d+ m below 0\.15", s["reason"]), s["reason"]
+            assert {"cf01", "cf05"} <= set(hit), hit
+        else:
+            m = re.match(r"(cf\d\d-cf\d\d): closing at ([\d.]+) m/s, ([\d.]+) m apart", s["reason"])
+            assert m and float(m.group(2)) > 0 and float(m.group(3)) >= 0.15, s["reason"]
+            assert hit == [] and s["collisions"] == 0 and s["landed"] == 6, (hit, s["fallen"])
+            judge(s, r.truth, r.labels, None, s["reason"])
+    assert found[0.1] < found[None], found
 
 
 @pytest.mark.parametrize("apart_s", [None, pytest.param(0.0, marks=pytest.mark.slow)])
