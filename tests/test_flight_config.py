@@ -55,7 +55,8 @@ CASES = [
      "safety.max_sped: unknown key (expected one of: min_separation_m, collision_distance_m, "
      "max_speed_mps, max_accel_mps2, min_battery_v, link_timeout_s, landing_timeout_s, "
      "start_tolerance_m, max_position_variance, min_base_stations, estimator_timeout_s, "
-     "radio_max_packets_per_s, max_link_delay_ms, on_position_lost, separation_apart_s, separation_apart_m)"),
+     "radio_max_packets_per_s, max_link_delay_ms, on_position_lost, separation_apart_s, separation_apart_m, "
+     "separation_horizon_s)"),
     ("missing key", lambda d: d.pop("leader"), "leader: required key is missing"),
     ("wrong type", lambda d: d["control"].update(rate_hz="fast"),
      "control.rate_hz: Input should be a valid number (got 'fast')"),
@@ -67,6 +68,8 @@ CASES = [
      "land_s: Input should be a valid number (got '2.5')"),
     ("a number for a boolean", lambda d: d.update(simulation_only=1),
      "simulation_only: Input should be a valid boolean (got 1)"),
+    ("a negative separation horizon", lambda d: d.setdefault("safety", {}).update(separation_horizon_s=-0.1),
+     "safety.separation_horizon_s: Input should be greater than or equal to 0 (got -0.1)"),
     ("negative comm seed", lambda d: d["comm"].update(seed=-1),
      "comm.seed: Input should be greater than or equal to 0 (got -1)"),
     ("negative dry-run seed", lambda d: d["dry_run"].update(seed=-3),
