@@ -61,6 +61,7 @@ safety:
   radio_max_packets_per_s: 500 # per Crazyradio: the legacy protocol's documented figure (warns above)
   max_link_delay_ms: 30         # one-way link delay (echo round trip / 2) above this: no flight / land
   on_position_lost: stop       # Lighthouse lost: stop that drone's motors (or: land, blind)
+  separation_horizon_s: 0.0    # > 0: also land when a pair closing at its speed would pass min_separation_m within this + link delay (off: docs/flying.md)
 
 firmware_params: ../firmware_params/cf21_lighthouse.yaml
 
