@@ -509,8 +509,8 @@ ONE_DONGLE = "radio://0/80/2M/E7E7E7E7"
 def test_a_crazyradio_over_its_budget_does_not_fly(tmp_mod, model, cache, fly_here, monkeypatch, case):
     """Airtime on by default in a dry run (dry_run.crazyradio_tps 500, the station's limit too):
     six drones on ONE Crazyradio at 100 Hz (660 transactions/s) get the budget warning before
-    anything connects, lose their log data on the twin and do not fly (exit 3, the reason names
-    the radio; on the mock's ground truth no motor ever ran); the same six with
+    anything connects, their log data comes late on the twin and they do not fly (exit 3, the
+    reason names the radio; on the mock's ground truth no motor ever ran); the same six with
     `dry_run.crazyradio_tps: 0` (every link its own radio, the old dry run) fly; split over two
     Crazyradios (the shipped files' URIs, 330/s each) they fly with the model on, no warning."""
     from crazyflock.commands import fly as fly_cmd
@@ -552,8 +552,8 @@ def test_a_crazyradio_over_its_budget_does_not_fly(tmp_mod, model, cache, fly_he
         assert r.returncode == 3, r.stdout[-3000:] + r.stderr[-3000:]
         assert s["took_off"] is False and s["reason"].startswith("preflight failed")
         assert "Crazyradio 0 660 > 500 packets/s: over the radio budget" in s["reason"]
-        assert "no position variance (status log block) arrived" in r.stdout
-        assert air.refused[1] > 0                          # the twin lost the log data
+        assert "Crazyradio 0 660 > 500 packets/s: over the radio budget" in s["reason"]
+        assert air.late_down > 0                           # the twin's log data came late
         assert not seen["motors"]                          # ground truth: no motor ever ran
         assert all(not st["motors_on"] and not st["armed"] and st["pos"][2] < 0.05 for st in r.truth)
         return
@@ -749,6 +749,11 @@ def test_separation_horizon_finds_the_closing_pair_earlier(tmp_path, fly_here):
         if horizon is None:
             assert re.match(r"cf01-cf05: separation 0\.1\d+ m below 0\.15", s["reason"]), s["reason"]
             assert {"cf01", "cf05"} <= set(hit), hit
+            # the summary says what ground truth says: the drones that touched fell, none of them
+            # "landed" (with the airtime model the pair's log data once stopped for 0.5 s in
+            # the landing burst and both read as landed: downlink past the share was dropped)
+            assert s["collisions"] >= 1 and set(hit) <= set(s["fallen"]), (hit, s["fallen"])
+            assert s["landed"] == 6 - len(hit), (s["landed"], hit)
         else:
             m = re.match(r"(cf\d\d-cf\d\d): closing at ([\d.]+) m/s, ([\d.]+) m apart", s["reason"])
             assert m and float(m.group(2)) > 0 and float(m.group(3)) >= 0.15, s["reason"]

@@ -67,12 +67,13 @@ LOG_DATA = header(5, 2)      # a log block's data
 STATUS_EVERY = int(round(STATUS_PERIOD_MS / 10))    # in 10 ms ticks
 
 
-def _fly_stream(n: int, tps: float, rate_hz: float = 100.0, seconds: float = 2.0, radios: int = 1):
+def _fly_stream(n: int, tps: float, rate_hz: float = 100.0, seconds: float = 2.0, radios: int = 1,
+                drain_s: float = 0.0):
     """The station's stream on n drones of Crazyradio 0 under an airtime of `tps`: a setpoint up
     and the state block down each tick, the status block every STATUS_PERIOD_MS (drone i on
-    Crazyradio i % radios). Returns, per
-    drone, (setpoints the firmware got, log packets the client got, last link statistics), and
-    the setpoints and log packets sent to each."""
+    Crazyradio i % radios), then `drain_s` of quiet ticks (what waited in a queue arrives).
+    Returns, per drone, (setpoints the firmware got, log packets the client got, last link
+    statistics), the setpoints and log packets sent to each, and the airtime's counters."""
     assert rate_hz == 100.0             # one tick of the twin (10 ms) per control period
     radio = MockRadio(seed=0, lockstep=True)
     try:
@@ -97,28 +98,32 @@ def _fly_stream(n: int, tps: float, rate_hz: float = 100.0, seconds: float = 2.0
             down += 1 + (k % STATUS_EVERY == 0)
             for ln in links:                     # the station's answer: one setpoint each
                 ln.send(SETPOINT, bytes(14))
-        radio.step()                             # the last setpoints reach the firmware
+        last = [s[-1] if s else None for s in stats]
+        for _ in range(1 + int(round(drain_s / radio.tick_s))):
+            radio.step()                         # the last setpoints reach the firmware
         up = [d.rx_total - r for d, r in zip(radio.drones, rx0)]
         logs = [sum(1 for h in g if h == LOG_DATA) for g in got]
-        return up, logs, [s[-1] if s else None for s in stats], ticks, down, radio.transport.airtime.refused
+        return up, logs, last, ticks, down, radio.transport.airtime
     finally:
         radio.close()
 
 
-def _misses(n, tps, radios=1):
-    up, logs, stats, sent_up, sent_down, refused = _fly_stream(n, tps, radios=radios)
+def _misses(n, tps, radios=1, drain_s=3.0):
+    """(packets never delivered, packets that waited for airtime, the last link statistics)."""
+    up, logs, stats, sent_up, sent_down, air = _fly_stream(n, tps, radios=radios, drain_s=drain_s)
     missed = sum(sent_up - u for u in up) + sum(sent_down - g for g in logs)
-    assert sum(refused) == missed          # every miss is one the airtime model counted
-    return missed, stats
+    assert sum(air.refused) == missed      # every miss is one the airtime model counted
+    return missed, air.late_down, stats
 
 
 def test_the_station_radio_budget_agrees_with_the_airtime_model():
     """The station warns when a Crazyradio's plan (radio_budget: max(up, down) transactions per
-    drone) passes its limit; the twin's airtime model, at that limit, loses packets exactly then:
-    the largest plan within the limit misses none, one drone more misses some, at the station's
-    default limit, which is the documented Crazyradio figure the dry run flies at by default
-    (500: 4 drones at 100 Hz fit, 5 do not), and at a faster dongle's 800 (red without the model:
-    nothing is ever missed)."""
+    drone) passes its limit; the twin's airtime model, at that limit, falls behind exactly then:
+    the largest plan within the limit delivers every packet on time, one drone more makes every
+    link's log data wait in the firmware's TX queue (late, not yet lost: 2 s of 10 % over budget
+    does not fill its 200 packets), at the station's default limit, which is the documented
+    Crazyradio figure the dry run flies at by default (500: 4 drones at 100 Hz fit, 5 do not), and
+    at a faster dongle's 800 (red without the model: nothing is ever late)."""
     assert Safety().radio_max_packets_per_s == DryRun().crazyradio_tps == CRAZYRADIO_TPS == 500.0
     per_drone = radio_budget(["radio://0/80/2M/E7E7E7E701"], 100.0)[0]["packets_per_s"]
     for limit in (Safety().radio_max_packets_per_s, 800.0):
@@ -126,22 +131,36 @@ def test_the_station_radio_budget_agrees_with_the_airtime_model():
         uris = [f"radio://0/80/2M/E7E7E7E7{i:02X}" for i in range(fit + 1)]
         assert radio_budget(uris[:fit], 100.0)[0]["packets_per_s"] <= limit
         assert radio_budget(uris, 100.0)[0]["packets_per_s"] > limit        # the station warns
-        missed, stats = _misses(fit, limit)
-        assert missed == 0, (limit, fit)
+        missed, late, stats = _misses(fit, limit)
+        assert missed == 0 and late == 0, (limit, fit)
         assert all(s["link_quality"] == 100.0 for s in stats)
-        missed, stats = _misses(fit + 1, limit)
-        assert missed > 0, (limit, fit + 1)
-        assert all(s["link_quality"] < 100.0 for s in stats)      # every link shares the loss
+        missed, late, stats = _misses(fit + 1, limit)
+        assert missed == 0 and late > 0, (limit, fit + 1)
         assert all(0.0 < s["uplink_congestion"] <= 1.0 for s in stats)
+
+
+def test_a_downlink_over_budget_for_long_is_lost_once_the_firmware_queue_is_full(monkeypatch):
+    """The firmware's TX queue (crtp.c, 200 packets) holds what the radio has no transaction for;
+    a plan over budget for long enough fills it, and then log packets are dropped (log.c's
+    crtpSendPacket does not wait), counted: with a 10-packet queue, 5 drones at 500/s lose some
+    within 2 s, every loss one the model counted, every setpoint delivered."""
+    from crazyflock.radio import airtime
+
+    monkeypatch.setattr(airtime, "FIRMWARE_TX_QUEUE", 10)
+    up, logs, _, sent_up, sent_down, air = _fly_stream(5, 500.0, drain_s=1.0)
+    assert all(u == sent_up for u in up)
+    assert air.refused[1] > 0 and air.refused[0] == 0
+    assert sum(sent_down - g for g in logs) == air.refused[1]
 
 
 def test_airtime_is_per_crazyradio_and_deterministic():
     """Off unless set (nothing missed however many drones share a radio); a plan over one
     radio's budget fits on two; the same run twice misses the same packets (lockstep)."""
-    assert _misses(12, None)[0] == 0
-    assert _misses(8, 500.0, radios=2)[0] == 0
+    assert _misses(12, None)[:2] == (0, 0)
+    assert _misses(8, 500.0, radios=2)[:2] == (0, 0)
     a, b = _fly_stream(5, 500.0), _fly_stream(5, 500.0)
-    assert a[:2] == b[:2] and sum(a[1]) < a[4] * 5     # the log blocks past the share are lost
+    assert a[:2] == b[:2] and a[5].late_down == b[5].late_down > 0
+    assert sum(a[1]) < a[4] * 5                         # some still wait in the queue at the end
     assert all(u == a[3] for u in a[0])                 # every setpoint arrived
 
 
@@ -150,7 +169,8 @@ def test_a_burst_of_commands_past_the_share_is_late_not_lost():
     Crazyradio a burst of commands (a land re-sent behind a position setpoint, then two
     notify_setpoint_stop: five packets in one tick, as the station's landing sends them) waits
     for airtime, it is not dropped: every one reaches the firmware, counted late, and the airtime
-    it owes is paid by the link's next log packets (lost, counted). Red before: the last packets
+    it owes is paid by the link's next log packets (late: they wait in the firmware's TX queue,
+    counted, and arrive). Red before: the last packets
     of every burst were refused, the same ones each time, and no landing of three drones on a
     dongle at 500/s was ever confirmed."""
     radio = MockRadio(seed=0, lockstep=True)
@@ -177,8 +197,10 @@ def test_a_burst_of_commands_past_the_share_is_late_not_lost():
         air = radio.transport.airtime
         assert [d.rx_total - r for d, r in zip(radio.drones, rx0)] == [5, 5, 5]
         assert air.late == sum(ln.air.late_up for ln in links) > 0
-        assert air.refused[0] == 0 and air.refused[1] > 0          # the downlink paid
-        assert sum(g.count(LOG_DATA) for g in got) == 9 - air.refused[1]
+        assert air.refused == [0, 0] and air.late_down > 0          # the downlink paid: late
+        for _ in range(20):
+            radio.step()
+        assert sum(g.count(LOG_DATA) for g in got) == 9             # and it all arrived
     finally:
         radio.close()
 

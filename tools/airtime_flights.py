@@ -6,7 +6,8 @@ Each flight is flown as `crazyflock fly FLIGHT --dry-run --lockstep` flies it: o
 file's own airtime (`dry_run.crazyradio_tps`, 500 by default) unless `--tps` gives another figure
 for every file (0: off, every link its own radio). Prints per flight the airtime flown, the
 station's verdict (exit code, completed, reason), the state packets it lost, dmin, the packets the
-airtime model refused each way and the uplink packets it carried late (on owed airtime). Nothing
+airtime model refused each way, the uplink packets it carried late (on owed airtime) and the
+downlink packets that waited in the firmware's TX queue for a transaction. Nothing
 is written outside a temporary folder.
 """
 
@@ -27,7 +28,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def flown(flight: Path, tps: float | None, log_dir: Path) -> tuple[dict, list, int, float]:
-    """(summary.json, refused [up, down], uplink carried late, transactions/s flown)."""
+    """(summary.json, refused [up, down], [uplink carried late, downlink queued late],
+    transactions/s flown)."""
     radios = []
     real = fly_cmd.dry_run_radio
 
@@ -50,7 +52,7 @@ def flown(flight: Path, tps: float | None, log_dir: Path) -> tuple[dict, list, i
     air = radios[0].transport.airtime if radios else None
     flown_tps = air.per_tick / air.tick_s if air else float("nan")
     return (json.loads((log_dir / "summary.json").read_text()), air.refused if air else [0, 0],
-            air.late if air else 0, flown_tps)
+            [air.late, air.late_down] if air else [0, 0], flown_tps)
 
 
 def main(argv=None) -> int:
@@ -64,14 +66,14 @@ def main(argv=None) -> int:
     which = "each file's dry_run.crazyradio_tps" if args.tps is None else f"--tps {args.tps:g}"
     print(f"airtime per Crazyradio: {which}; lockstep dry runs\n")
     print("| flight | tps | exit | completed | reason | state packets lost | dmin m | "
-          "refused up / down | uplink late |")
+          "refused up / down | late up / down |")
     print("|---|---|---|---|---|---|---|---|---|")
     for flight in flights:
         with tempfile.TemporaryDirectory(prefix="airtime_") as tmp:
             s, refused, late, tps = flown(flight, args.tps, Path(tmp) / "log")
         print(f"| {flight.stem} | {tps:g} | {s.get('exit_code')} | {s.get('completed')} | "
               f"{s.get('reason')} | {s.get('packets_lost')} of {s.get('packets_sent', '?')} | "
-              f"{s.get('dmin')} | {refused[0]} / {refused[1]} | {late} |", flush=True)
+              f"{s.get('dmin')} | {refused[0]} / {refused[1]} | {late[0]} / {late[1]} |", flush=True)
     return 0
 
 

@@ -242,7 +242,7 @@ class Transport:
             self.flush_deferred()
             if not link.alive or self.closed:
                 return
-            if not self._on_air(link, header, True, self.now()):
+            if self._on_air(link, header, True, self.now()) is None:
                 return
             link.carried(True)
             if self.lines.loses(link, header, fl.uplink_loss, data):
@@ -260,7 +260,7 @@ class Transport:
         q = self._uplinks
         while q:
             link, header, data, t = q.popleft()
-            if link.alive and not self.closed and self._on_air(link, header, True, t):
+            if link.alive and not self.closed and self._on_air(link, header, True, t) is not None:
                 link.carried(True)
                 self._receive(link, header, data, t)
 
@@ -275,14 +275,18 @@ class Transport:
             return
         ep.tx += 1
         ep.tx_total += 1
-        if not self._on_air(link, header, False, self.now()):
+        now = self.now()
+        wait = self._on_air(link, header, False, now)
+        if wait is None:
             return
         link.carried(False)
         if self.lines.loses(link, header, ep.faults.downlink_loss, data):
             link.lose(False)
             return
         link.recv += 1
-        due = self.lines.delayed(link, "down_due", header, self.now(), data)
+        due = self.lines.delayed(link, "down_due", header, now + wait, data)
+        if due is None and wait:           # it waited for airtime in the firmware's queue
+            due = now + wait
         if due is not None:
             self.schedule(due, lambda: link.alive and link.deliver(header, data))
         elif self.outbox is not None:      # the simulation tick: after its work (fewer GIL handoffs)
@@ -290,17 +294,18 @@ class Transport:
         else:
             link.deliver(header, data)
 
-    def _on_air(self, link: Link, header: int, up: bool, t: float) -> bool:
-        """(lock held) Whether a packet gets airtime on its link's Crazyradio: always with the
-        model off and for requests / replies (retried until acked, safelink); a streamed packet
-        past the link's share is lost, counted (airtime.Airtime.grant)."""
+    def _on_air(self, link: Link, header: int, up: bool, t: float) -> float | None:
+        """(lock held) When a packet gets airtime on its link's Crazyradio, as a delay (0.0: now):
+        at once with the model off and for requests / replies (retried until acked, safelink); a
+        streamed packet past the link's share is late, or lost once the firmware's queue is full
+        (None, counted; airtime.Airtime.grant)."""
         if not self.airtime.per_tick or not crtp.lossy(header) or self.lines.wall_paced(header):
-            return True
-        if self.airtime.grant(link.air, link.dongle, up, t):
-            return True
-        link.carried(up)
-        link.lose(up)
-        return False
+            return 0.0
+        wait = self.airtime.grant(link.air, link.dongle, up, t)
+        if wait is None:
+            link.carried(up)
+            link.lose(up)
+        return wait
 
     # ------------------------------------------------------------- stats
     def stats(self) -> None:

@@ -64,8 +64,8 @@ class FlightSetup:
     def abort(self, msg: str, code=EXIT_SETUP) -> Abort:
         """A setup failure; with a Crazyradio over its radio budget, the likely cause named."""
         if self.over_budget:
-            msg += (f" ({'; '.join(self.over_budget)}: over the radio budget, packets are lost; "
-                    "see the warning before connect)")
+            msg += (f" ({'; '.join(self.over_budget)}: over the radio budget, log data comes late "
+                    "or not at all; see the warning before connect)")
         return Abort(msg, code)
 
     # ------------------------------------------------------------------ the stages
