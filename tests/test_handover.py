@@ -131,6 +131,47 @@ def test_a_fall_is_not_a_landing():
     assert c.done and m.landed.all() and m.down.tolist() == [True, False, True]
 
 
+def _gap_then(m, t, z_back):
+    """In the landing, b's log data stops for 0.4 s (lost on a congested radio: its last state
+    only ages) while a and c come down at a landing's pace; then b's states resume at z_back."""
+    m.step(tele(ALT - 0.05, [HL] * 3), [], t + 0.05)         # b's last sample before the gap
+    for k in range(1, 9):
+        g = tele(ALT - 0.05 - 0.02 * k, [HL] * 3)
+        g.pos[1, 2], g.age[1] = ALT - 0.05, 0.005 + 0.05 * k
+        m.step(g, [], t + 0.05 + 0.05 * k)
+    back = tele(ALT - 0.25, [HL] * 3)
+    back.pos[1, 2] = z_back
+    m.step(back, [], t + 0.5)
+
+
+def test_a_fall_hidden_in_a_telemetry_gap_is_not_a_landing():
+    """No sample shows b falling, but it came down 0.45 m in the 0.4 s its states were missing,
+    faster than any planned landing (2.5 x altitude / land_s): it fell in the gap, and on the
+    floor it is fallen, never landed (airtime at e24c6a4 read such a pair as landed)."""
+    m, t = flying()
+    landing(m, t)
+    _gap_then(m, t, 0.0)
+    assert list(m.fell) == [1] and m.fell[1][2] == ALT - 0.05     # where it was last seen
+    for dt in (0.6, m.land_wait + 0.01, m.land_wait + 0.1, m.land_wait + 0.11):
+        c = m.step(tele(0.0, [ho.IS_ARMED] * 3, motors=0.0, status_age=0.001), [], t + dt)
+    assert c.done and m.landed.all() and m.down.tolist() == [True, False, True]
+
+
+def test_a_telemetry_gap_in_a_landing_at_its_pace_is_no_fall():
+    """The same gap, b back 0.2 m lower: a landing's pace (0.5 m/s, below its 0.625 m/s bound): no
+    fall; and a gap that ends a landing's last cut (from below 0.15 m to the floor) is none."""
+    m, t = flying()
+    landing(m, t)
+    _gap_then(m, t, ALT - 0.25)
+    assert m.fell == {}
+    m, t = flying()
+    landing(m, t)
+    m.step(tele(0.12, [HL] * 3), [], t + 1.5)
+    g = tele(0.0, [HL] * 3)
+    m.step(g, [], t + 1.6)                                     # 0.12 m in 0.1 s, from below 0.15 m
+    assert m.fell == {}
+
+
 def test_a_drone_the_planner_already_flies_confirms_by_descending():
     """Interrupted during a takeoff trajectory, the planner flies it already: bit 8 says nothing
     about the land, the descent does."""

@@ -24,6 +24,8 @@ TAKEOFF_GIVE_UP_S_HO = 1.0   # a takeoff trajectory's start re-sent this long at
 #                              start would fall out of step with the others; the altitude check
 #                              then lands all)
 FALL_MARGIN_VZ = 0.5     # m/s faster down than the planned landing's peak: the drone fell
+GAP_S = 0.05             # s between a drone's state stamps (5 samples missed): judge the gap
+GAP_FALL_Z = 0.15        # m: a gap's fall counts from above this (a landing's last cut is below)
 CATCH_VZ = -0.2          # m/s: coming down while the planner does not fly it: the hand-over left
 #                          it without a setpoint (notify arrived, land lost): caught by the stream
 
@@ -50,6 +52,11 @@ class Desk:
         self.stopped_in_air: list[int] = []
         self.stopped_in_air_at: dict[int, list[float]] = {}
         self._fall_vz = -(2.5 * plan.altitude / max(plan.land_s, 0.1) + FALL_MARGIN_VZ)
+        self._gap_vz = -2.5 * plan.altitude / max(plan.land_s, 0.1)   # a landing's bound, no margin
+        self._seen_t = np.full(n, -np.inf)            # each drone's last state: its stamp (s) ...
+        self._seen_z = np.full(n, np.nan)             # ... height and position (watch_falls)
+        self._seen_p = np.full((n, 3), np.nan)
+        self._waited = np.zeros(n, dtype=bool)        # a tick found it GAP_S or more without a state
         self._noted: set[tuple[str, int]] = set()
 
     @property
@@ -177,13 +184,27 @@ class Desk:
             self.stopped_in_air.append(i)
             self.stopped_in_air_at[i] = [float(x) for x in pos[i]]
 
-    def watch_falls(self, snap, z0) -> None:
+    def watch_falls(self, snap, z0, now: float) -> None:
         """A drone coming down faster than any planned landing, still above landed_z, fell (or was
         stopped in the air). Not the last centimetres of a landing whose planner cut the motors
         at the end of its polynomial while the PID trailed (a drop from ~0.1 m reaches 1.5 m/s
-        only at the floor: the fault campaign's judge takes a cut below 0.15 m as a landing)."""
+        only at the floor: the fault campaign's judge takes a cut below 0.15 m as a landing).
+        Across a gap in its states (GAP_S or more between the drone's stamps, and a tick in
+        between that found its last state that old) the descent is
+        judged on the two samples around it: a drone last seen above GAP_FALL_Z that came down
+        faster on average than a planned landing's peak speed fell in the gap, though no sample
+        shows it falling (log data lost on a congested radio: then it must not read as landed)."""
         vz, z = snap.vel[:, 2], snap.pos[:, 2]
         fast = (np.isfinite(vz) & (vz < self._fall_vz) & (snap.age < 0.5) & np.isfinite(z)
                 & (z - z0 > self.landed_z))
-        for i in np.flatnonzero(fast):
-            self.fell.setdefault(int(i), [float(x) for x in snap.pos[i]])
+        stamp = now - np.where(np.isfinite(snap.age), snap.age, np.inf)
+        new = np.isfinite(stamp) & np.isfinite(z) & (stamp > self._seen_t + 1e-9)
+        self._waited |= ~new & (now - self._seen_t >= GAP_S)    # a tick saw its last state old
+        gap = (new & self._waited & (stamp - self._seen_t >= GAP_S)
+               & (self._seen_z - z0 > max(self.landed_z, GAP_FALL_Z)))
+        rate = (z - self._seen_z) / np.maximum(stamp - self._seen_t, 1e-9)
+        for i in np.flatnonzero(fast | (gap & (rate < self._gap_vz))):
+            at = snap.pos[i] if fast[i] else self._seen_p[i]       # a gap's: where it was last seen
+            self.fell.setdefault(int(i), [float(x) for x in at])
+        self._seen_t[new], self._seen_z[new], self._seen_p[new] = stamp[new], z[new], snap.pos[new]
+        self._waited[new] = False

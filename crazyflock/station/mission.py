@@ -190,7 +190,7 @@ class Mission:
         """This tick's commands: the decisions, then the hand-overs (re-sends, give-ups)."""
         c = self._decide(snap, findings, now)
         if self.z0 is not None:
-            self.desk.watch_falls(snap, self.z0)
+            self.desk.watch_falls(snap, self.z0, now)
             self.desk.step(self, snap, now, c)
         self._stopped_all(snap, c)
         return c
