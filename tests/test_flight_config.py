@@ -243,7 +243,7 @@ def test_check_warns_of_a_crazyradio_over_its_budget(capsys, tmp_path, model):
     assert main(["fly", str(path), "--dry-run", "--check"]) == 0
     out = capsys.readouterr().out.splitlines()
     assert out[1] == (f"{path}: warning: Crazyradio 0: 6 drones, about 660 packets/s, above "
-                      "safety.radio_max_packets_per_s 500: expect lost packets; split the drones "
+                      "safety.radio_max_packets_per_s 500: expect late or lost packets; split the drones "
                       "over more Crazyradios"), out
 
 

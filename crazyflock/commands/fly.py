@@ -156,7 +156,7 @@ def _budget_warnings(path, flight) -> None:
         if r["packets_per_s"] > limit:
             print(f"{path}: warning: Crazyradio {r['radio']}: {r['drones']} drones, about "
                   f"{r['packets_per_s']:.0f} packets/s, above safety.radio_max_packets_per_s "
-                  f"{limit:g}: expect lost packets; split the drones "
+                  f"{limit:g}: expect late or lost packets; split the drones "
                   "over more Crazyradios")
 
 

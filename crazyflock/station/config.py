@@ -181,7 +181,7 @@ class Safety(_Strict):
     # connects (station/link.py radio_budget): the documented figure of the legacy Crazyradio
     # protocol cflib 0.1.34 speaks (CRAZYRADIO_TPS, 500; sources in docs/radio.md "Airtime"), the
     # figure the dry run's airtime model flies at, so a plan the station passes is one the dry
-    # run flies without lost packets. A faster dongle / protocol (Crazyradio 2.0 inline mode):
+    # run flies without late or lost packets. A faster dongle / protocol (Crazyradio 2.0 inline mode):
     # raise it; only a warning, never a refusal
     radio_max_packets_per_s: Num(gt=0.0, le=10000.0) = CRAZYRADIO_TPS
     # the measured one-way link delay (half the least echo round trip, station/link.py) above
@@ -226,7 +226,8 @@ class DryRun(_Strict):
     battery_v: Num(ge=3.0, le=4.3) = 4.1
     # transactions per second each Crazyradio (the dongle index of radio://<dongle>/...) shares
     # among its drones' links (docs/radio.md, "Airtime"): the legacy protocol's documented 500
-    # by default, so a plan over budget loses packets in the dry run as it would in the air;
+    # by default, so a plan over budget falls behind in the dry run as it would in the air (log
+    # data ever later in the firmware's TX queue, then lost);
     # 0: unlimited (every link its own radio)
     crazyradio_tps: Num(ge=0.0, le=100000.0) = CRAZYRADIO_TPS
     all: Faults = Faults()

@@ -171,7 +171,7 @@ class FlightSetup:
             if over:
                 self.over_budget.append(f"Crazyradio {r['radio']} {r['packets_per_s']:.0f} > "
                                         f"{s.radio_max_packets_per_s:g} packets/s")
-            self.event(txt + (": ABOVE the safe rate, expect lost packets (setup may fail); split "
+            self.event(txt + (": ABOVE the safe rate, expect late or lost packets (setup may fail); split "
                               "the drones over more Crazyradios or lower the rate (a faster dongle: "
                               "raise safety.radio_max_packets_per_s)" if over else ""),
                        "warning" if over else "info")
