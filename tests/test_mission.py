@@ -92,6 +92,25 @@ def test_complete_flight_hovers_lands_and_stops_the_motors():
     assert c.stop == [0, 1, 2] and c.done and m.code == mi.EXIT_OK
 
 
+def test_a_flight_with_a_collision_is_not_complete():
+    """Every phase flown and every drone confirmed down, but two came closer than the collision
+    distance (the recorder's pair): not 'flight complete', exit 1, the reason naming the pair;
+    without it: complete, exit 0. (A README dry run once printed 'COMPLETE, exit 0' beside its
+    report's failing collision row: cf02-cf03 0.098 m apart in the landing, both landed.)"""
+    from crazyflock.station import outcome
+
+    m, t = flying()
+    for dt, z in ((1.0, ALT), (2.0, ALT), (2.1, 0.0), (2.3, 0.0)):
+        m.step(snap(z), [], t + dt)
+    assert m.step(snap(0.0), [], t + 4.0).done
+    final = snap(0.0).pos
+    completed, on_ground, code, reason = outcome.verdict(m, final, 3)
+    assert completed and code == mi.EXIT_OK and reason == "flight complete"
+    completed, on_ground, code, reason = outcome.verdict(m, final, 3, ("a-b",))
+    assert not completed and on_ground.all() and code == mi.EXIT_SAFETY
+    assert reason == "flight flown, but 1 collision(s) (closer than the collision distance): a-b"
+
+
 def test_interrupt_lands_and_a_second_one_is_an_emergency_stop():
     m, t = flying()
     c = m.step(snap(ALT), sf.operator_findings("SIGINT", False), t + 0.1)

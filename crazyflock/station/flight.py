@@ -223,7 +223,8 @@ class FlightRunner:
         m = self.mission
         self.clock.settle()
         final = self.link.snapshot()
-        completed, on_ground, code, reason = outcome.verdict(m, final.pos, self.n)
+        completed, on_ground, code, reason = outcome.verdict(
+            m, final.pos, self.n, outcome.collision_names(self.rec, self.f.labels))
         paper = outcome.paper_metrics(self.rec, self.f, self.policy)
         self.summary.update(outcome.summarize(self.f, self.rec, self.link, m, completed, on_ground,
                                               final.pos, reason, code, paper))

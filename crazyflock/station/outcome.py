@@ -22,24 +22,38 @@ def initial_summary(flight, dry_run: bool, lockstep: bool) -> dict:
         "exit_code": None}
 
 
-def verdict(mission, final_pos, n: int):
+def verdict(mission, final_pos, n: int, collisions: tuple[str, ...] = ()):
     """(completed, on_ground mask, exit code, reason) from the final snapshot's positions: a drone
     is on the ground when the mission confirmed it down (landed, motors off, not fallen) and its
     estimate is near the floor. A landing sent is not a landing done: a flight whose every phase
-    ran but whose drones are not all confirmed down is not 'flight complete'."""
+    ran but whose drones are not all confirmed down is not 'flight complete'; nor is one in which
+    drones came closer than the collision distance (`collisions`: the recorder's pairs and post
+    hits, named), whatever became of them: the report's collision row fails, so does the flight."""
     m = mission
     zf = final_pos[:, 2]
     on_ground = (np.isfinite(zf) & (zf - (m.z0 if m.z0 is not None else 0.0) < LANDED_Z)
                  & m.down)
     code, reason = m.code, m.reason
     completed = (code == EXIT_OK and reason == "flight complete" and bool(on_ground.all())
-                 and m.t_flock is not None)
+                 and m.t_flock is not None and not collisions)
     if reason == "flight complete" and not completed and code in (EXIT_OK, EXIT_SAFETY):
         code = EXIT_SAFETY      # say which part failed (a safety event in the planned landing set
         #                         exit 1 already; an operator's stop keeps its code and the reason)
-        reason = (f"flight flown, but {int((~on_ground).sum())}/{n} drones not confirmed on "
-                  "the ground" if not on_ground.all() else "flight flown, but no flocking phase")
+        if not on_ground.all():
+            reason = f"flight flown, but {int((~on_ground).sum())}/{n} drones not confirmed on the ground"
+        elif m.t_flock is None:
+            reason = "flight flown, but no flocking phase"
+        else:
+            reason = (f"flight flown, but {len(collisions)} collision(s) (closer than the collision "
+                      f"distance): {', '.join(collisions)}")
     return completed, on_ground, code, reason
+
+
+def collision_names(rec, labels) -> tuple[str, ...]:
+    """The recorder's collisions as the verdict names them: drone pairs 'cf02-cf03', post hits
+    'cf04-post 0'."""
+    pairs = [f"{labels[a]}-{labels[b]}" for a, b in sorted(rec.collided_pairs)]
+    return tuple(pairs + [f"{labels[a]}-post {o}" for a, o in sorted(rec.obstacle_hits)])
 
 
 def summarize(flight, rec, link, mission, completed, landed_mask, final_pos, reason, code,
