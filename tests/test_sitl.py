@@ -489,12 +489,14 @@ def test_socket_buffer_drops_are_counted_and_logged(monkeypatch, caplog):
             assert busy.wait(5.0)
             for k in range(20000):
                 sock.sendto(bytes([0xF2 | 0x0C]) + k.to_bytes(4, "little") * 7, addr)   # link sink
+            def logged():                  # the server's thread logs just after it counts
+                return any("datagrams dropped by a full socket receive buffer" in r.getMessage()
+                           for r in caplog.records)
             end = time.monotonic() + 5.0
-            while not server.dropped.get(0) and time.monotonic() < end:
+            while not (server.dropped.get(0) and logged()) and time.monotonic() < end:
                 time.sleep(0.05)
             assert server.dropped.get(0, 0) > 0
-            assert any("datagrams dropped by a full socket receive buffer" in r.getMessage()
-                       for r in caplog.records)
+            assert logged()
             assert _ask(sock, server.base_port, bytes([0xFC]) + b"after", bytes([0xFC]) + b"after")
     finally:
         sock.close()
