@@ -51,8 +51,8 @@ class Desk:
         self.fell: dict[int, list[float]] = {}        # drone -> position where it fell
         self.stopped_in_air: list[int] = []
         self.stopped_in_air_at: dict[int, list[float]] = {}
-        self._fall_vz = -(2.5 * plan.altitude / max(plan.land_s, 0.1) + FALL_MARGIN_VZ)
-        self._gap_vz = -2.5 * plan.altitude / max(plan.land_s, 0.1)   # a landing's bound, no margin
+        self._gap_vz = -2.5 * plan.altitude / max(plan.land_s, 0.1)   # a planned landing's peak
+        self._fall_vz = self._gap_vz - FALL_MARGIN_VZ                 # ... and a fall's, past it
         self._seen_t = np.full(n, -np.inf)            # each drone's last state: its stamp (s) ...
         self._seen_z = np.full(n, np.nan)             # ... height and position (watch_falls)
         self._seen_p = np.full((n, 3), np.nan)

@@ -39,7 +39,7 @@ def ground_problems(snap, flight, safety) -> list[str]:
     problems = []
     lo, hi = np.array(flight.spec.arena.min), np.array(flight.spec.arena.max)
     batt_min = s.min_battery_v + 0.3
-    slow = sf.link_too_slow(snap, s)
+    slow, delay = sf.link_too_slow(snap, s), sf.link_delay(snap)
     for i, lab in enumerate(labels):
         p = snap.pos[i]
         if snap.vbat[i] < batt_min:
@@ -57,7 +57,7 @@ def ground_problems(snap, flight, safety) -> list[str]:
             if math.dist(p[:2], o[:2]) < o[2] + s.min_separation_m / 2:
                 problems.append(f"{lab}: at ({p[0]:.2f}, {p[1]:.2f}), too close to obstacles[{k}]")
         if slow[i]:
-            problems.append(f"{lab}: one-way link delay {sf.link_delay(snap)[i] * 1000.0:.0f} ms (half the "
+            problems.append(f"{lab}: one-way link delay {delay[i] * 1000.0:.0f} ms (half the "
                             f"least echo round trip) above safety.max_link_delay_ms "
                             f"{s.max_link_delay_ms:g}")
         dstart = math.dist(p[:2], flight.starts[i])
